@@ -28,8 +28,10 @@ TASK_TOLERANCE = 0.10
 """Terminal tool-position error below which a certified plan is a task success, m."""
 CERT_CLEARANCE = 0.01
 """Paper's certification floor: min_k phi(q_k) >= 0.01 m on top of the exact check, m."""
-CONTACT_LINKS = ("jaws",)
-"""Links whose spheres close on the target: outside phi, as in the planner's certifier."""
+CONTACT_LINKS = ()
+"""Links whose spheres may touch the target's structure, left out of phi: none, as in
+the paper's phi over the spheres of "the vehicle, arm links, and tool" (the benchmark's
+targets are pre-grasp frames, ``manta.world.environments``)."""
 
 
 @functools.lru_cache(maxsize=16)
@@ -38,8 +40,8 @@ def _kept_spheres(sphere_links: tuple[str, ...], contact_links: tuple[str, ...])
 
 
 def conservative_clearance(uvms, q, field, contact_links=CONTACT_LINKS) -> np.ndarray:
-    """phi(q) = min_i h_i(q) = d_c(c_i) - rho_i over the spheres, the contact links' excepted
-    (the jaws must reach the target on its structure), per configuration (B,)."""
+    """phi(q) = min_i h_i(q) = d_c(c_i) - rho_i over the spheres (those of ``contact_links``
+    excepted, none by default), per configuration (B,)."""
     keep = _kept_spheres(tuple(uvms.sphere_links), tuple(contact_links))
     return uvms.env_clearance(np.atleast_2d(q), field)[:, keep].min(axis=1)
 

@@ -326,9 +326,9 @@ def write_report(out, records, methods, queries, machine=None, wall_s=None) -> l
             "",
             "## Clearance supplements (runs with a path)",
             "",
-            "The paper's min clearance is phi over every sphere but the jaws; with the tool "
-            "on the target the forearm spheres sit next to the target's structure, so the "
-            "vehicle-only minimum shows the margin in the passages.",
+            "The paper's min clearance is phi over every sphere of the vehicle, arm and "
+            "tool; the vehicle-only minimum shows the margin in the passages, the exact "
+            "one the articulated checker's distance.",
             "",
             supplement_table,
             "",

@@ -110,8 +110,9 @@ class TrajectoryCertifier:
     Exact: every checked configuration collision free against the map, the workspace
     boundary and itself (Pinocchio + coal through a Naive broad-phase manager, which
     agrees with the pair list and is ~5x faster, see facts/planning_tools.md).
-    Conservative: min_i h_i >= delta_cert on the ESDF over the spheres, contact links
-    (the jaws, which close on the target) excepted; their spheres only need exactness.
+    Conservative: min_i h_i >= delta_cert on the ESDF over the spheres, the spheres of
+    ``contact_links`` (none by default; the jaws for a contact target) excepted: those
+    only need exactness.
     """
 
     def __init__(
@@ -121,7 +122,7 @@ class TrajectoryCertifier:
         field,
         delta_cert: float = 0.01,
         check_step: float = 0.035,
-        contact_links: tuple[str, ...] = ("jaws",),
+        contact_links: tuple[str, ...] = (),
     ):
         if field.map.version != map_.version:
             raise ValueError(

@@ -22,7 +22,12 @@ the strict pool) or neither, and are ranked by sigma_g. A candidate goes on to c
 extraction only if it also meets the task tolerance (paper eq. terminal_set_rewritten):
 e_g <= epsilon_T and every sphere of the robot at (r_g, q_hat) clear of the map
 (h_i >= 0), which the reduced clearance alone does not show once the arm deploys. The
-spheres of ``params.contact_links`` (the jaws, which close on the target) are left out.
+spheres of ``params.contact_links`` (none by default) are left out.
+
+The validated candidates are then settled off the lattice (``settle_terminals``): the
+0.22 m, 30 deg lattice puts the base where the arm must unfold by whatever the cell's
+offset to the ideal pose demands, and the base's own 4 DOF, within the cell, can take
+that offset over so the arm stays compact (``terminal_states``, the corridor's end).
 """
 
 from __future__ import annotations
@@ -65,7 +70,8 @@ class GoalBasin:
     delta_q: np.ndarray
     m_g: np.ndarray
     q_arm: np.ndarray  # (C, n_a) arm estimate (transit where not screened)
-    body_clearance: np.ndarray  # min_i h_i at (r_g, q_arm); nan where not screened
+    body_clearance: np.ndarray  # min_i h_i at (terminal_states, q_arm); nan where not screened
+    terminal_states: np.ndarray  # (C, 4) settled base state (``states`` where not screened)
     pool: np.ndarray  # STRICT, RELAXED or NO_POOL
     sigma: np.ndarray  # inf outside the pools
     accepted: np.ndarray  # candidate numbers, best first
@@ -78,6 +84,7 @@ class GoalBasin:
         """Figures of candidate ``k`` as plain floats (for printing and JSON)."""
         return {
             "state": [float(v) for v in self.states[k]],
+            "terminal_state": [float(v) for v in self.terminal_states[k]],
             "pool": {STRICT: "strict", RELAXED: "relaxed"}.get(int(self.pool[k]), "none"),
             "phi_g": float(self.phi[k]),
             "e_tool": float(self.e_tool[k]),
@@ -190,6 +197,7 @@ def build_goal_basin(
     q_arm = q_pre.copy()
     m_g = m_pre.copy()
     body_clearance = np.full(c, np.nan)
+    terminal_states = states.copy()
     if len(chosen):
         solved = ik_solve(
             desc,
@@ -205,12 +213,15 @@ def build_goal_basin(
         q_arm[chosen] = np.where(better[:, None], solved.solution, q_pre[chosen])
         use_transit = e_tool[chosen] <= e_reach[chosen]
         q_arm[chosen[use_transit]] = q_tr[chosen[use_transit]]
-        q_full = full_configuration(states[chosen], q_arm[chosen])
-        m_g[chosen] = uvms.manipulability(q_full, params.manipulability_eps)
-        checked = ~np.isin(np.asarray(uvms.sphere_links), params.contact_links)
-        centres = uvms.sphere_centres(q_full)[:, checked]
-        d = field.value(centres.reshape(-1, 3)).reshape(centres.shape[:2])
-        body_clearance[chosen] = np.min(d - uvms.sphere_radii[checked], axis=1)
+        settled = settle_terminals(
+            uvms, field, states[chosen], q_arm[chosen], target, params, lattice.resolution
+        )
+        terminal_states[chosen], q_arm[chosen] = settled.states, settled.q_arm
+        e_reach[chosen] = np.minimum(e_reach[chosen], settled.e_g)
+        e_tool[chosen] = np.minimum(e_tool[chosen], settled.e_g)
+        d_bt[chosen], e_psi[chosen] = settled.d_bt, settled.e_psi
+        body_clearance[chosen] = settled.body_clearance
+        m_g[chosen] = settled.m_g
     e_g = np.minimum(e_tool, e_reach)
     delta_q = np.linalg.norm(q_arm - q_tr, axis=1)
 
@@ -254,10 +265,128 @@ def build_goal_basin(
         m_g=m_g,
         q_arm=q_arm,
         body_clearance=body_clearance,
+        terminal_states=terminal_states,
         pool=pool,
         sigma=sigma,
         accepted=accepted,
     )
+
+
+@dataclass(frozen=True)
+class SettledTerminals:
+    """Validated candidates moved off the lattice (``settle_terminals``), per candidate."""
+
+    states: np.ndarray  # (B, 4)
+    q_arm: np.ndarray  # (B, n_a)
+    e_g: np.ndarray
+    d_bt: np.ndarray
+    e_psi: np.ndarray
+    body_clearance: np.ndarray
+    m_g: np.ndarray
+    sigma: np.ndarray
+
+
+def settle_terminals(
+    uvms: UVMS,
+    field,
+    states: np.ndarray,
+    q_arm: np.ndarray,
+    target: np.ndarray,
+    params: PassageParams,
+    resolution: float,
+) -> SettledTerminals:
+    """Let each validated candidate's base leave its lattice node, within its cell, so that
+    the arm deploys less: the continuous counterpart of the lattice's coarse terminal pose.
+
+    The tool position is 3-D and the base (x, y, z, psi) plus (q1, q2, q3) give 7 DOF:
+    redundancy resolution steps the tool onto the target with damped least squares and,
+    in the Jacobian's null space, folds the arm toward q_a,tr by ``settle_gain`` of its
+    deployment per step while the base takes over the reach. The base stays within half a
+    cell of its node (position) and half a yaw bin (yaw), so the corridor to the node still
+    leads there. Folding brings the hull toward the target's structure, so every iterate
+    is scored by sigma_g with its true body clearance and the best one is kept (the start,
+    the lattice node with the validating IK, included): a candidate never gets worse.
+    """
+    target = np.asarray(target, dtype=float)
+    b = len(states)
+    q_tr = np.broadcast_to(uvms.transit_posture, (b, len(uvms.transit_posture)))
+    limits = np.asarray(uvms.joint_limits)
+    half_cell = 0.5 * resolution
+    half_bin = math.pi / params.n_psi
+    node = states.copy()
+    r, q = states.copy(), q_arm.copy()
+    checked = ~np.isin(np.asarray(uvms.sphere_links), params.contact_links)
+    damping2 = params.ik_damping**2
+    best = None
+    for it in range(params.settle_iterations + 1):
+        qf = full_configuration(r, q)
+        tool = uvms.tool_position(qf)
+        err = target - tool
+        centres = uvms.sphere_centres(qf)[:, checked]
+        d = field.value(centres.reshape(-1, 3)).reshape(centres.shape[:2])
+        clear = np.min(d - uvms.sphere_radii[checked], axis=1)
+        ok = uvms.self_clearance(qf).min(axis=1) >= 0.0
+        e_g = np.linalg.norm(err, axis=1)
+        d_bt = np.linalg.norm(target - r[:, :3], axis=1)
+        facing = np.arctan2(target[1] - r[:, 1], target[0] - r[:, 0])
+        e_psi = np.abs(_wrap(r[:, 3] - facing))
+        m_g = uvms.manipulability(qf, params.manipulability_eps)
+        sigma = goal_score(e_g, d_bt, e_psi, clear, m_g, np.linalg.norm(q - q_tr, axis=1), params)
+        # an iterate counts only while it still meets what validation asked of the node
+        sigma = np.where(ok & (clear >= 0.0) & (e_g <= params.ik_accept), sigma, np.inf)
+        if best is None:
+            sigma[~np.isfinite(sigma)] = np.finfo(float).max  # the start is always kept
+            best = SettledTerminals(r.copy(), q.copy(), e_g, d_bt, e_psi, clear, m_g, sigma)
+        else:
+            better = sigma < best.sigma
+            for name, value in (
+                ("states", r),
+                ("q_arm", q),
+                ("e_g", e_g),
+                ("d_bt", d_bt),
+                ("e_psi", e_psi),
+                ("body_clearance", clear),
+                ("m_g", m_g),
+                ("sigma", sigma),
+            ):
+                getattr(best, name)[better] = value[better]
+        if it == params.settle_iterations:
+            break
+        # a fold in the null space, then task-only corrections: the fold is a large step
+        # and the tool drifts off by more than ik_accept within it
+        for fold_gain in (params.settle_gain, 0.0, 0.0):
+            r, q = _settle_step(uvms, r, q, target, q_tr, fold_gain, damping2)
+            r[:, :3] = np.clip(r[:, :3], node[:, :3] - half_cell, node[:, :3] + half_cell)
+            r[:, 3] = node[:, 3] + np.clip(_wrap(r[:, 3] - node[:, 3]), -half_bin, half_bin)
+            q[:, :3] = np.clip(q[:, :3], limits[:3, 0], limits[:3, 1])
+    return best
+
+
+def _settle_step(uvms: UVMS, r, q, target, q_tr, fold_gain: float, damping2: float):
+    """One damped least-squares step of the tool onto ``target`` over (x, y, z, psi, q1, q2,
+    q3), plus ``fold_gain`` of the arm's deployment folded back in the null space."""
+    qf = full_configuration(r, q)
+    tool = uvms.tool_position(qf)
+    b = len(r)
+    jac = np.concatenate(  # d tool / d (x, y, z, psi, q1, q2, q3), (B, 3, 7)
+        [
+            np.broadcast_to(np.eye(3), (b, 3, 3)),
+            np.cross([0.0, 0.0, 1.0], tool - r[:, :3])[:, :, None],
+            uvms.arm_jacobian(qf),
+        ],
+        axis=2,
+    )
+    pinv = jac.transpose(0, 2, 1) @ np.linalg.inv(
+        jac @ jac.transpose(0, 2, 1) + damping2 * np.eye(3)
+    )
+    fold = np.zeros((b, 7))
+    fold[:, 4:] = -fold_gain * (q[:, :3] - q_tr[:, :3])
+    null = fold - (pinv @ (jac @ fold[..., None]))[..., 0]
+    step = (pinv @ (target - tool)[..., None])[..., 0] + null
+    r, q = r.copy(), q.copy()
+    r += step[:, :4]
+    q[:, :3] += step[:, 4:]
+    return r, q
 
 
 def _arm_reach(desc) -> tuple[np.ndarray, float]:
@@ -307,6 +436,7 @@ def _empty_basin(target: np.ndarray, n_a: int) -> GoalBasin:
         m_g=e,
         q_arm=np.zeros((0, n_a)),
         body_clearance=e,
+        terminal_states=np.zeros((0, 4)),
         pool=np.zeros(0, dtype=np.int64),
         sigma=e,
         accepted=np.zeros(0, dtype=np.int64),

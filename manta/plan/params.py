@@ -26,14 +26,15 @@ class GoalScoreWeights:
     0.10 m success criterion demands. m_g of the 3-joint arm restricted to translation is
     O(1e-2) m^3/2, so w_m = 2 shifts sigma by O(0.02).
     The clearance term is phi_g before the IK validation and, once validated, the body
-    clearance with the arm deployed (min over the non-contact spheres at (r_g, q_hat)):
+    clearance with the arm deployed (min over the spheres at the settled (r_g, q_hat)):
     that, not the transit posture's, bounds the plan's terminal margin. It saturates at
-    phi_cap = 6 cm (with the target 3 cm off its surface the forearm next to the jaws
-    rarely gets more) and w_phi = 30 makes each missing centimetre weigh 0.3 rad of arm
-    deployment. w_q = 1 charges a radian of deployment like a metre of standoff: among
+    phi_cap = 0.12 m, a little above the paper's 0.100 m median clearance, and w_phi = 30
+    makes each missing centimetre weigh 0.3 rad of arm deployment; beyond the cap the
+    arm folds (w_q = 1 charges a radian of deployment like a metre of standoff), so among
     clear poses the one that unfolds the arm least wins (paper: median arm motion 1.11
-    rad). On 8 benchmark queries (E1-E4, seed 0) w_q = 0.5, w_phi = 5, phi_cap = 0.15 gave
-    median arm motion 2.1 rad and min clearance 0.054 m; this set 1.60 rad and 0.051 m.
+    rad). On 24 benchmark queries (two per environment and nu, seed 0) phi_cap = 0.15
+    gave median arm motion 1.35 rad; 0.12 with the settling below 1.06 rad, median
+    minimum clearance 0.12 m either way.
     """
 
     w_e: float = 5.0
@@ -42,7 +43,7 @@ class GoalScoreWeights:
     w_phi: float = 30.0
     w_m: float = 2.0
     w_q: float = 1.0
-    phi_cap: float = 0.06
+    phi_cap: float = 0.12
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -81,12 +82,17 @@ class PassageParams:
         task_tolerance: epsilon_T of the terminal set, the 0.10 m task-success bound:
             candidates go to A* only if the validated residual meets it.
         contact_links: links whose spheres are left out of the validated terminal
-            clearance: the jaws must close on the target, which sits 3 cm off its
-            surface, so their spheres touch the structure by design.
+            clearance. None by default: the benchmark targets are pre-grasp frames
+            (``manta.world.environments``) and nothing touches the structure; a contact
+            task (jaws closing on a target on its surface) would name ``("jaws",)``.
         ik_damping: lambda of the DLS step.
         n_validate: best-screened candidates (distinct positions) given the validating IK.
         ik_accept: a validating start that reaches this residual [m] counts as solved; the
             solved start deploying the arm least wins (small Delta_q, short arm motion).
+        settle_iterations, settle_gain: the validated candidates' settling off the
+            lattice (``goal_basin.settle_terminals``): iterations, and the fraction of
+            the arm's deployment folded back per iteration in the task's null space.
+            12 x 0.25 lets a 1.4 rad deployment fold to ~0.1 rad if the cell allows.
         manipulability_eps: epsilon_J of m_g.
         max_goals: best-ranked candidates handed to the multi-goal A*.
         terminal_weight: A* arrival cost per unit of (sigma_g - min sigma_g), so the
@@ -136,9 +142,11 @@ class PassageParams:
     e_psi_rel_max: float = math.pi
     d_bt_min: float = 0.25
     task_tolerance: float = 0.10
-    contact_links: tuple[str, ...] = ("jaws",)
+    contact_links: tuple[str, ...] = ()
     ik_damping: float = 0.05
     n_validate: int = 48
+    settle_iterations: int = 12
+    settle_gain: float = 0.25
     ik_accept: float = 0.01
     manipulability_eps: float = 1e-6
     max_goals: int = 8
@@ -184,6 +192,8 @@ class PassageParams:
         check("i_ik", 1 <= self.i_ik <= 1000, "must be in [1, 1000]")
         check("ik_damping", 0.0 < self.ik_damping <= 10.0, "must be in (0, 10]")
         check("n_validate", 1 <= self.n_validate <= 1024, "must be in [1, 1024]")
+        check("settle_iterations", 0 <= self.settle_iterations <= 200, "must be in [0, 200]")
+        check("settle_gain", 0.0 <= self.settle_gain <= 1.0, "must be in [0, 1]")
         check(
             "ik_accept",
             0.0 < self.ik_accept <= self.task_tolerance,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -140,6 +141,20 @@ class Plan:
         }
 
 
+class _CorridorTask(NamedTuple):
+    """What Layer 2 needs of one corridor besides the corridor itself."""
+
+    start: np.ndarray
+    start_arm: np.ndarray
+    p_g: np.ndarray
+    approach: np.ndarray
+    q_term: np.ndarray  # the goal candidate's arm posture
+    terminal: np.ndarray  # its settled base state (the corridor's end)
+    field: object
+    certifier: TrajectoryCertifier
+    timings: dict
+
+
 class Planner:
     """The MANTA planner: frozen ``PlannerParams``, caches per map (ESDF, certifier)."""
 
@@ -222,13 +237,13 @@ class Planner:
         candidates = []
         for m, corridor in enumerate(passage.corridors):
             q_term = passage.basin.q_arm[corridor.terminal]
-            cand = self._refine(
-                m, corridor, start, start_arm, p_g, approach, q_term, field_, certifier, timings
+            terminal = passage.basin.terminal_states[corridor.terminal]
+            task = _CorridorTask(
+                start, start_arm, p_g, approach, q_term, terminal, field_, certifier, timings
             )
+            cand = self._refine(m, corridor, task)
             if not cand.certificate.ok and self.params.lattice_locked_fallback:
-                cand = self._lattice_locked(
-                    m, corridor, start, start_arm, p_g, approach, q_term, field_, certifier, timings
-                )
+                cand = self._lattice_locked(m, corridor, task)
             if (
                 cand.certificate.ok
                 and self.params.ablation.terminal_repair
@@ -290,12 +305,11 @@ class Planner:
         h = self.uvms.env_clearance(q, field_)[:, ~self.model.contact]
         return smin(h, self.params.refinement.tau_clr)[0]
 
-    def _refine(
-        self, m, corridor, start, start_arm, p_g, approach, q_term, field_, certifier, timings
-    ) -> Candidate:
+    def _refine(self, m, corridor, task: _CorridorTask) -> Candidate:
+        start, start_arm, p_g, approach, q_term, terminal, field_, certifier, timings = task
         p, ab = self.params.refinement, self.params.ablation
         t = time.perf_counter()
-        ref = CorridorReference.from_corridor(corridor, start[3])
+        ref = CorridorReference.from_corridor(corridor, start[3], terminal)
         n_c = control_count(corridor.length, len(corridor.anchors), p.n_c_min, p.n_c_max, p.delta_c)
         stations = control_stations(ref.stations[ref.anchors], n_c, p.shoulder)
         n = sample_count(corridor.length, p.sample_spacing, p.n_samples_min, p.n_samples_max)
@@ -344,12 +358,11 @@ class Planner:
             timings,
         )
 
-    def _lattice_locked(
-        self, m, corridor, start, start_arm, p_g, approach, q_term, field_, certifier, timings
-    ) -> Candidate:
+    def _lattice_locked(self, m, corridor, task: _CorridorTask) -> Candidate:
+        start, start_arm, p_g, approach, q_term, terminal, field_, certifier, timings = task
         p, ab = self.params.refinement, self.params.ablation
         t = time.perf_counter()
-        ref = CorridorReference.from_corridor(corridor, start[3])
+        ref = CorridorReference.from_corridor(corridor, start[3], terminal)
         base = ref.states
         if np.linalg.norm(base[0] - start) > 1e-9:
             base = np.vstack([start, base])

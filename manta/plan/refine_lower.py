@@ -43,7 +43,7 @@ class Forward:
 class ArmModel:
     """The UVMS sphere model with analytic Jacobians (base (x, y, z, psi) and q1..q3)."""
 
-    def __init__(self, uvms: UVMS, contact_links: tuple[str, ...] = ("jaws",)):
+    def __init__(self, uvms: UVMS, contact_links: tuple[str, ...] = ()):
         desc = uvms.description
         if not np.array_equal(desc.body_parent[1:], np.arange(len(desc.body_names) - 1)):
             raise ValueError("ArmModel needs a serial chain listed root first")

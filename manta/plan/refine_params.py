@@ -90,8 +90,9 @@ class RefinementParams:
             motion and cut the plan's CPU time by a third; 10 and 15 lost clearance.
         lock_max_samples: the lattice-locked fallback downsamples a longer corridor.
         contact_links: links whose spheres may touch the target's structure at the
-            terminal state (the jaws close on a target 3 cm off its surface): no env
-            margin for them and no conservative clearance demand, only exact freedom.
+            terminal state: no env margin for them and no conservative clearance demand,
+            only exact freedom. None by default (the benchmark's targets are pre-grasp
+            frames, nothing touches); ``("jaws",)`` for a contact target.
     """
 
     n_c_min: int = 6
@@ -141,7 +142,7 @@ class RefinementParams:
     lock_max_samples: int = 160
     delta_cert: float = 0.01
     check_step: float = 0.035
-    contact_links: tuple[str, ...] = ("jaws",)
+    contact_links: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_ranges(

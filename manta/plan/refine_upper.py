@@ -10,10 +10,14 @@ weigh against O(1) shaping terms (our normalisation; the paper gives no units):
 - J_tube = mean_k (d_k / r_tube)^2 + w_out mean_k (sp(d_k - r_tube) / r_tube)^2, d_k the
   distance to the corridor point at the same normalised station;
 - J_anc = w_anc mean_a (||p(u_a) - g_a|| / r_tube)^2 over the corridor anchors;
-- J_clr = sum_k (sp(phi_pref - phibar_k) / phi_pref)^2 (summed: a gate is a few samples)
-  with phibar_k the smin over the
-  spheres' clearance: the transit-posture body at t = 0, the current arm at t >= 1 (eq.
-  anchored_clearance_refined);
+- J_clr = sum_k [(sp(phi_pref - phibar_k) / phi_pref)^2 + exp(-phibar_k / phi_pref)]
+  (summed: a gate is a few samples) with phibar_k the smin over the spheres' clearance:
+  the transit-posture body at t = 0, the current arm at t >= 1 (eq.
+  anchored_clearance_refined). The squared deficit holds phibar above phi_pref; the
+  exponential keeps "biasing the path toward safer regions" beyond it (paper), with
+  phi_pref as its length scale: without it a path stops at phi_pref, however wide the
+  passage, wherever the tube and length terms pull (on 24 benchmark queries the median
+  minimum clearance rose from 0.09 to 0.12 m with it);
 - J_align = mean_k (1 - cos(psi_k - psi_ref,k)), psi_ref the corridor's lattice yaw;
 - J_sm = mean_k ||p''_k||^2 / L^2 + mean_k psi'_k^2 (curvature and yaw variation);
 - J_low^sur = the arm-dependent lower terms with the arm held: environment, cross-section
@@ -47,8 +51,15 @@ class CorridorReference:
     anchors: np.ndarray  # anchor state indices
 
     @classmethod
-    def from_corridor(cls, corridor, start_yaw: float | None = None) -> CorridorReference:
+    def from_corridor(
+        cls, corridor, start_yaw: float | None = None, terminal: np.ndarray | None = None
+    ) -> CorridorReference:
+        """``terminal``: the settled terminal state (goal basin) that replaces the corridor's
+        last lattice node, which lies within half a cell and half a yaw bin of it."""
         states = np.array(corridor.states, dtype=float)
+        if terminal is not None:
+            turn = (terminal[3] - states[-1, 3] + np.pi) % (2 * np.pi) - np.pi
+            states[-1] = (*terminal[:3], states[-1, 3] + turn)
         states[:, 3] = np.unwrap(states[:, 3])
         if start_yaw is not None:
             # the spline starts at the true start yaw: shift the unwrapped branch to it
@@ -163,8 +174,9 @@ class UpperProblem:
             sp, slope = softplus(p.phi_pref - phibar, p.beta)
             # summed, not averaged, over the samples: a gate is a few samples of a long
             # path, and a mean would dilute its deficit below the tube and anchor terms
-            terms["clearance"] = w_clr * float(np.sum((sp / p.phi_pref) ** 2))
-            d_phibar = -w_clr * 2 * sp * slope / p.phi_pref**2
+            tail = np.exp(-phibar / p.phi_pref)
+            terms["clearance"] = w_clr * float(np.sum((sp / p.phi_pref) ** 2 + tail))
+            d_phibar = -w_clr * (2 * sp * slope / p.phi_pref**2 + tail / p.phi_pref)
             g_h = np.zeros_like(h)
             g_h[:, self.clear_mask] = d_phibar[:, None] * weights
             g_c = g_h[..., None] * grad.reshape(n, -1, 3)

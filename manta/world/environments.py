@@ -4,8 +4,14 @@ Passage size is ``p_nu = 2 nu r_UVMS`` with r_UVMS = 0.325 m (Sec. V, Benchmark
 Scenarios): 0.782, 0.912, 1.172 m for nu = 1.2, 1.4, 1.8. ``p_nu`` is the constraining
 dimension of every bottleneck; the other dimension of an opening is ``max(1.0, p + 0.3)``
 so that it never constrains. Routes run about 10-13 m along +x from a start region near
-x = 1 m to a panel-and-valve structure on the far wall (x = 11 m) whose targets sit
-``target_standoff`` off their surfaces, with free water in front for the vehicle to park.
+x = 1 m to a panel-and-valve structure on the far wall (x = 11 m), with free water in
+front for the vehicle to park. Its target frames are pre-grasp frames: ``target_standoff``
+(0.20 m) off the valve's face and the panel along the surface normal, where the planned
+manipulation-ready state puts the tool (paper: X_term is the class of "base-arm
+preparation states from which the manipulation phase can be initiated"); the
+manipulation itself then closes that distance along the frame's z axis. Nothing of the
+robot touches the structure in a plan, so every sphere, the jaws' included, counts in
+the clearance, as in the paper's I_env ("vehicle, arm links, and tool").
 
 - E1 ``s_shape``: three walls across the route, windows shifted left/right and a little
   up/down (no branch, limited 3D).
@@ -44,7 +50,11 @@ class BenchmarkGeometry:
         other_dimension_extra: the non-constraining side of an opening is
             ``max(other_dimension_min, p + other_dimension_extra)`` (not in the paper).
         other_dimension_min: see above; the vehicle is 0.575 m wide, ~0.45 m tall with arm.
-        target_standoff: target point distance off its structure's surface in m.
+        target_standoff: pre-grasp distance of a target frame off its structure's surface
+            along the normal, m (not in the paper). 0.20 m: the Alpha 5 tool then reaches
+            it from a compact unfolding (about 0.9 rad from the transit posture) with every
+            sphere 0.10 m off the surface; 0.03 m (a contact point) leaves the forearm next
+            to the jaws at 0.05-0.07 m whatever the base does.
         wide_extra: E4's wide route is ``p + wide_extra`` wide.
     """
 
@@ -52,7 +62,7 @@ class BenchmarkGeometry:
     wall_thickness: float = 0.3
     other_dimension_extra: float = 0.3
     other_dimension_min: float = 1.0
-    target_standoff: float = 0.03
+    target_standoff: float = 0.20
     wide_extra: float = 0.8
 
     def __post_init__(self) -> None:
@@ -61,7 +71,7 @@ class BenchmarkGeometry:
             "wall_thickness": (self.wall_thickness, 0.05, 1.0),
             "other_dimension_extra": (self.other_dimension_extra, 0.0, 1.0),
             "other_dimension_min": (self.other_dimension_min, 0.3, 2.0),
-            "target_standoff": (self.target_standoff, 0.0, 0.2),
+            "target_standoff": (self.target_standoff, 0.0, 0.5),
             "wide_extra": (self.wide_extra, 0.2, 1.5),
         }
         for name, (v, lo, hi) in checks.items():
@@ -77,7 +87,7 @@ class BenchmarkGeometry:
 
 @dataclass(frozen=True, eq=False)
 class Target:
-    """A target frame w_T_g on a structure.
+    """A target frame w_T_g on a structure (a pre-grasp frame ``target_standoff`` off it).
 
     ``normal`` is the unit outward normal of the surface (pointing into the water, toward
     the approaching robot). ``w_T_g`` has its z axis along ``-normal`` (the tool's

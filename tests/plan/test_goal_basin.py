@@ -6,10 +6,10 @@ import numpy as np
 
 from manta.model import ik
 from manta.model.kinematics import body_poses, full_configuration, tool_position
-from manta.plan.goal_basin import _arm_reach
+from manta.plan.goal_basin import _arm_reach, goal_score, settle_terminals
 from manta.plan.params import PassageParams
 
-from .test_refine_fixtures import e2_passage, e2_query, uvms
+from .test_refine_fixtures import e2, e2_passage, e2_query, uvms
 
 
 def test_arm_reach_bounds_the_tool_distance_from_the_first_joint_over_all_postures():
@@ -75,7 +75,7 @@ def test_accepted_candidates_meet_the_task_with_the_deployed_arm_clear():
     assert len(acc) > 0
     assert np.all(basin.e_g[acc] <= PassageParams().task_tolerance)
     assert np.all(basin.body_clearance[acc] >= 0.0)
-    q = full_configuration(basin.states[acc], basin.q_arm[acc])
+    q = full_configuration(basin.terminal_states[acc], basin.q_arm[acc])
     residual = np.linalg.norm(
         tool_position(uvms().description, q) - e2_query().target_position, axis=1
     )
@@ -90,3 +90,68 @@ def test_bad_ik_deployment_tolerance_names_the_argument():
 
     with pytest.raises(ValueError, match="deployment_tolerance"):
         ik.solve(uvms().description, np.zeros(4), [[0.5, 0, 0]], deployment_tolerance=-1.0)
+
+
+def _validated(basin):
+    """The validated candidates' lattice nodes and their validating IK postures, as the
+    basin had them before settling (the IK redone at the nodes)."""
+    chosen = np.flatnonzero(basin.screened)
+    solved = ik.solve(
+        uvms().description,
+        basin.states[chosen],
+        e2_query().target_position[None],
+        params=ik.IKParams(n_restarts=3, max_iterations=45),
+        rng=np.random.default_rng(0),
+        deployment_tolerance=PassageParams().ik_accept,
+    )
+    reached = solved.residual <= PassageParams().ik_accept
+    return basin.states[chosen[reached]], solved.solution[reached]
+
+
+def test_settled_terminals_keep_the_tool_on_the_target_within_their_lattice_cell():
+    params = PassageParams()
+    field = e2()[1]
+    nodes, q_hat = _validated(e2_passage().basin)
+    target = e2_query().target_position
+    out = settle_terminals(uvms(), field, nodes, q_hat, target, params, params.lattice_resolution)
+    tool = tool_position(uvms().description, full_configuration(out.states, out.q_arm))
+    assert np.all(np.linalg.norm(tool - target, axis=1) <= params.ik_accept + 1e-12)
+    assert np.all(
+        np.abs(out.states[:, :3] - nodes[:, :3]) <= 0.5 * params.lattice_resolution + 1e-9
+    )
+    turn = (out.states[:, 3] - nodes[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    assert np.all(np.abs(turn) <= np.pi / params.n_psi + 1e-9)
+    # a settled pose (one that left its node) is clear of the map and of itself
+    moved = np.any(out.states != nodes, axis=1)
+    assert moved.mean() > 0.2
+    q = full_configuration(out.states[moved], out.q_arm[moved])
+    assert np.all(out.body_clearance[moved] >= 0.0)
+    assert np.all(uvms().self_clearance(q).min(axis=1) >= 0.0)
+
+
+def test_settling_never_scores_worse_than_the_node_and_folds_the_arm_somewhere():
+    params = PassageParams()
+    nodes, q_hat = _validated(e2_passage().basin)
+    target = e2_query().target_position
+    out = settle_terminals(uvms(), e2()[1], nodes, q_hat, target, params, 0.22)
+    start = settle_terminals(
+        uvms(), e2()[1], nodes, q_hat, target, params.replace(settle_iterations=0), 0.22
+    )
+    np.testing.assert_array_equal(start.states, nodes)
+    assert np.all(out.sigma <= start.sigma)
+    q_tr = np.asarray(uvms().transit_posture)
+    folded = np.linalg.norm(out.q_arm - q_tr, axis=1) < np.linalg.norm(q_hat - q_tr, axis=1) - 0.05
+    assert folded.mean() > 0.2
+    # sigma_g is what it says: recomputed from the settled figures
+    recomputed = goal_score(
+        out.e_g,
+        out.d_bt,
+        out.e_psi,
+        out.body_clearance,
+        out.m_g,
+        np.linalg.norm(out.q_arm - q_tr, axis=1),
+        params,
+    )
+    valid = out.sigma < np.finfo(float).max
+    assert valid.mean() > 0.5
+    np.testing.assert_allclose(out.sigma[valid], recomputed[valid], rtol=1e-12)

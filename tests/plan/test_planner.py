@@ -87,3 +87,17 @@ def test_bad_start_is_rejected_with_the_field_name():
     env, _ = e2()
     with pytest.raises(ValueError, match="start"):
         Planner().plan(env.map, np.array([1.0, 2.0, 3.0]), np.eye(4))
+
+
+@pytest.mark.slow
+def test_plan_ends_at_the_settled_terminal_pose_with_the_arm_folded_more_than_at_the_node():
+    plan = _plan(3)
+    basin, k = plan.passage.basin, plan.corridor.terminal
+    settled, node = basin.terminal_states[k], basin.states[k]
+    assert np.linalg.norm(settled[:3] - node[:3]) > 0.01  # the query is one that settles
+    end = plan.base[-1]
+    assert np.linalg.norm(end[:3] - settled[:3]) < np.linalg.norm(end[:3] - node[:3])
+    # the plan's arm deploys no more than the settled posture (plus the refinement's slack)
+    q_tr = np.asarray(uvms().transit_posture)[:3]
+    assert np.linalg.norm(plan.arm[-1, :3] - q_tr) <= basin.delta_q[k] + 0.1
+    assert plan.arm_motion <= basin.delta_q[k] + 0.1

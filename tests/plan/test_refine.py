@@ -127,3 +127,17 @@ def test_unknown_ablation_and_bad_parameter_are_rejected():
         RefinementParams(r_tube=-1.0)
     with pytest.raises(ValueError, match="m_self"):
         RefinementParams(m_self=0.01)
+
+
+def test_corridor_reference_ends_at_the_settled_terminal_on_the_corridors_yaw_branch():
+    passage = e2_passage()
+    corridor = passage.primary
+    plain = CorridorReference.from_corridor(corridor, 0.0)
+    settled = passage.basin.terminal_states[corridor.terminal].copy()
+    settled[3] += 2 * np.pi  # the same heading on another branch
+    ref = CorridorReference.from_corridor(corridor, 0.0, settled)
+    np.testing.assert_allclose(ref.states[:-1], plain.states[:-1])
+    np.testing.assert_allclose(ref.states[-1, :3], settled[:3])
+    turn = ref.states[-1, 3] - plain.states[-1, 3]
+    assert abs(turn) <= np.pi / 12 + 1e-9
+    np.testing.assert_allclose(np.cos(ref.states[-1, 3]), np.cos(settled[3]), atol=1e-12)

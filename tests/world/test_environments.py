@@ -129,12 +129,12 @@ def test_routes_run_ten_to_thirteen_metres(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_targets_sit_off_their_structure_with_free_water_in_front(name):
+def test_targets_are_pre_grasp_frames_off_their_structure_with_free_water_in_front(name):
     env, field = _env_field(name, 1.2)
     for t in env.targets:
         structure = env.map[t.structure]
         gap = structure.signed_distance(t.position[None])[0]
-        assert 0.02 <= gap <= 0.05, t.name
+        assert gap == pytest.approx(BenchmarkGeometry().target_standoff, abs=1e-9), t.name
         assert env.map.signed_distance(t.position[None])[0] == pytest.approx(gap)
         # The approach normal points away from the structure.
         ahead = structure.signed_distance((t.position + 0.01 * t.normal)[None])[0]
