@@ -188,6 +188,13 @@ def arm_jacobian(desc: UVMSDescription, q, joints: tuple[int, ...] = (0, 1, 2)) 
     For a hinge with world axis a_i through the joint origin p_i the column is
     a_i x (p_e - p_i) (the LOCAL_WORLD_ALIGNED linear part); ``joints`` picks other columns.
     """
+    return tool_and_arm_jacobian(desc, q, joints)[1]
+
+
+def tool_and_arm_jacobian(
+    desc: UVMSDescription, q, joints: tuple[int, ...] = (0, 1, 2)
+) -> tuple[np.ndarray, np.ndarray]:
+    """p_e(q) (B, 3) and ``arm_jacobian`` (B, 3, len(joints)) from one pass of the chain."""
     positions, rotations = body_poses(desc, q)
     tool = positions[:, desc.tool_body] + rotations[:, desc.tool_body] @ desc.tool_offset
     columns = []
@@ -198,7 +205,7 @@ def arm_jacobian(desc: UVMSDescription, q, joints: tuple[int, ...] = (0, 1, 2)) 
             columns.append(axis)
         else:
             columns.append(np.cross(axis, tool - positions[:, k]))
-    return np.stack(columns, axis=2)
+    return tool, np.stack(columns, axis=2)
 
 
 def env_clearance(desc: UVMSDescription, q, field) -> np.ndarray:

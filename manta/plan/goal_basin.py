@@ -42,7 +42,14 @@ from manta.model.description import TRANSIT_POSTURE
 from manta.model.ik import IKParams
 from manta.model.ik import quick_reach as ik_quick_reach
 from manta.model.ik import solve as ik_solve
-from manta.model.kinematics import body_poses, full_configuration, tool_position
+from manta.model.kinematics import (
+    body_poses,
+    full_configuration,
+    pair_clearance,
+    tool_and_arm_jacobian,
+    tool_position,
+)
+from manta.model.manipulability import isotropic
 from manta.plan.lattice import ReducedClearance
 from manta.plan.params import PassageParams
 
@@ -320,17 +327,17 @@ def settle_terminals(
     best = None
     for it in range(params.settle_iterations + 1):
         qf = full_configuration(r, q)
-        tool = uvms.tool_position(qf)
-        err = target - tool
-        centres = uvms.sphere_centres(qf)[:, checked]
+        tool, arm_jac = tool_and_arm_jacobian(uvms.description, qf)
+        centres = uvms.sphere_centres(qf)
+        ok = pair_clearance(centres, uvms.sphere_radii, uvms.self_pairs).min(axis=1) >= 0.0
+        centres = centres[:, checked]
         d = field.value(centres.reshape(-1, 3)).reshape(centres.shape[:2])
         clear = np.min(d - uvms.sphere_radii[checked], axis=1)
-        ok = uvms.self_clearance(qf).min(axis=1) >= 0.0
-        e_g = np.linalg.norm(err, axis=1)
+        e_g = np.linalg.norm(target - tool, axis=1)
         d_bt = np.linalg.norm(target - r[:, :3], axis=1)
         facing = np.arctan2(target[1] - r[:, 1], target[0] - r[:, 0])
         e_psi = np.abs(_wrap(r[:, 3] - facing))
-        m_g = uvms.manipulability(qf, params.manipulability_eps)
+        m_g = isotropic(arm_jac, params.manipulability_eps)
         sigma = goal_score(e_g, d_bt, e_psi, clear, m_g, np.linalg.norm(q - q_tr, axis=1), params)
         # an iterate counts only while it still meets what validation asked of the node
         sigma = np.where(ok & (clear >= 0.0) & (e_g <= params.ik_accept), sigma, np.inf)
@@ -365,14 +372,13 @@ def settle_terminals(
 def _settle_step(uvms: UVMS, r, q, target, q_tr, fold_gain: float, damping2: float):
     """One damped least-squares step of the tool onto ``target`` over (x, y, z, psi, q1, q2,
     q3), plus ``fold_gain`` of the arm's deployment folded back in the null space."""
-    qf = full_configuration(r, q)
-    tool = uvms.tool_position(qf)
+    tool, arm_jac = tool_and_arm_jacobian(uvms.description, full_configuration(r, q))
     b = len(r)
     jac = np.concatenate(  # d tool / d (x, y, z, psi, q1, q2, q3), (B, 3, 7)
         [
             np.broadcast_to(np.eye(3), (b, 3, 3)),
             np.cross([0.0, 0.0, 1.0], tool - r[:, :3])[:, :, None],
-            uvms.arm_jacobian(qf),
+            arm_jac,
         ],
         axis=2,
     )

@@ -36,6 +36,8 @@ from manta.plan.refine_params import PlannerParams
 from manta.plan.refine_upper import CorridorReference, UpperProblem
 from manta.plan.repair import TerminalRepair, arm_travel
 from manta.world.distance_field import DistanceField
+from manta.world.map import Map
+from manta.world.primitives import Aabb
 
 STAGES = ("passage", "refine", "certify", "repair", "select")
 
@@ -167,6 +169,13 @@ class Planner:
         self._map = None
         self._field = None
         self._certifier = None
+
+    def warm_up(self) -> None:
+        """Plan once on a small open map: loads the compiled kernels (numba's first call in
+        a process costs ~0.3 s) and touches every stage, so that the next plan's time is
+        that plan's own. A long-running planner (the planner service) pays this once."""
+        open_water = Map(Aabb((-2.0, -1.5, -1.5), (2.0, 1.5, 1.5)))
+        self.plan(open_water, np.array([-1.2, 0.0, 0.3, 0.0]), np.array([1.2, 0.0, -0.2]))
 
     def _prepare(self, map_):
         if self._map is not map_:

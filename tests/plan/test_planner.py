@@ -101,3 +101,13 @@ def test_plan_ends_at_the_settled_terminal_pose_with_the_arm_folded_more_than_at
     q_tr = np.asarray(uvms().transit_posture)[:3]
     assert np.linalg.norm(plan.arm[-1, :3] - q_tr) <= basin.delta_q[k] + 0.1
     assert plan.arm_motion <= basin.delta_q[k] + 0.1
+
+
+@pytest.mark.slow
+def test_warm_up_does_not_change_what_the_planner_answers():
+    env, _ = e2()
+    q = e2_query(3)
+    warm = Planner()
+    warm.warm_up()
+    plan = warm.plan(env.map, np.asarray(q.start), np.asarray(q.w_T_g), np.asarray(q.start_arm))
+    np.testing.assert_array_equal(plan.q, _plan(3).q)
