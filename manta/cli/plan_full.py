@@ -26,7 +26,9 @@ def run_full(
         raise ValueError(f"query = {query} must be in [0, {QUERIES_PER_CASE - 1}]")
     env = build_environment(env_name, nu)
     q = generate_queries(env.name, env.nu, seed=seed)[query]
-    answer = Planner().plan(
+    planner = Planner()
+    planner.warm_up()  # so that the time printed is the plan's, as in `manta bench plan`
+    answer = planner.plan(
         env.map, np.asarray(q.start), np.asarray(q.w_T_g), np.asarray(q.start_arm)
     )
     out = Path(out)
