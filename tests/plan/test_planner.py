@@ -111,3 +111,25 @@ def test_warm_up_does_not_change_what_the_planner_answers():
     warm.warm_up()
     plan = warm.plan(env.map, np.asarray(q.start), np.asarray(q.w_T_g), np.asarray(q.start_arm))
     np.testing.assert_array_equal(plan.q, _plan(3).q)
+
+
+@pytest.mark.slow
+def test_corridors_no_refinement_can_certify_are_a_typed_failure_never_an_uncertified_plan():
+    # a 0.5 m conservative-clearance floor: no plan through a 0.91 m passage can meet it
+    base = PlannerParams()
+    strict = base.replace(refinement=base.refinement.replace(delta_cert=0.5))
+    env, _ = e2()
+    q = e2_query(3)
+    answer = Planner(strict).plan(env.map, np.asarray(q.start), np.asarray(q.w_T_g))
+    assert not answer.ok
+    assert answer.stage == "certify" and answer.reason is FailureReason.NOT_CERTIFIED
+    assert "corridor 0" in answer.detail and "clearance" in answer.detail
+    assert answer.candidates and all(not c["certified"] for c in answer.candidates)
+
+
+def test_a_target_buried_in_the_rock_fails_in_the_passage_stage_naming_why():
+    env, _ = e2()
+    q = e2_query(3)
+    answer = Planner().plan(env.map, np.asarray(q.start), np.array([5.2, 0.0, 2.0]))
+    assert not answer.ok and answer.stage == "passage"
+    assert "no_terminal_candidate" in answer.detail
