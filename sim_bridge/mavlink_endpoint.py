@@ -432,11 +432,13 @@ class MavlinkEndpoint:
             )
 
     # -------------------------------------------------------- message makers
+    # Rounded, not truncated: the simulated time is a sum of 2 ms steps in floating point
+    # (0.26 s reads 0.25999...), and int() would stamp it a millisecond early.
     def _time_boot_ms(self) -> int:
-        return int(self.vehicle.time * 1000.0) & 0xFFFFFFFF
+        return round(self.vehicle.time * 1000.0) & 0xFFFFFFFF
 
     def _time_usec(self) -> int:
-        return int(self.vehicle.time * 1e6)
+        return round(self.vehicle.time * 1e6)
 
     def _heartbeat(self, state, tel):
         ap = self.autopilot

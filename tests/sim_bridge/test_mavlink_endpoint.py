@@ -177,6 +177,34 @@ def test_set_message_interval_changes_the_attitude_rate(served):
     assert m.recv_match(type="ATTITUDE", blocking=True, timeout=0.6) is None
 
 
+def test_telemetry_is_stamped_with_the_simulated_time_to_the_millisecond():
+    # 50x real time: 40 s of simulated time in 0.8 s, past the control steps whose time
+    # (steps x 0.02 s in floating point) sits just below a whole millisecond (16.06 s...)
+    sim = Simulator()
+    tcp = TcpServer("127.0.0.1", 0)
+    server = SimulatorServer(sim, [tcp], speedup=50.0)
+    server.start()
+    m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp.port}", source_system=255)
+    try:
+        m.wait_heartbeat(timeout=5)
+        m.mav.command_long_send(
+            1, 1, 511, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE, 20000, 0, 0, 0, 0, 0
+        )
+        stamps = []
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            msg = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+            if msg is not None:
+                stamps.append(msg.time_boot_ms)
+    finally:
+        m.close()
+        server.close()
+    assert stamps[-1] > 17000, stamps[-1]
+    # every control step is a whole 20 ms of simulated time
+    early = [stamp for stamp in stamps if stamp % 20]
+    assert not early, early[:5]
+
+
 def test_parameters_list_read_and_set_as_ardusub(served):
     server, connect = served
     m = connect()
