@@ -45,6 +45,16 @@ def _recv(client, kind, timeout=5.0, condition=None):
     return None
 
 
+def _attitude_stamps(client, seconds):
+    stamps = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        msg = client.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+        if msg is not None:
+            stamps.append(msg.time_boot_ms)
+    return stamps
+
+
 def _keep_pilot_alive(client):
     client.mav.manual_control_send(client.target_system, 0, 0, 500, 0, 0)
 
@@ -157,12 +167,7 @@ def test_set_message_interval_changes_the_attitude_rate(served):
     m.mav.command_long_send(1, 1, 511, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE, 40000, 0, 0, 0, 0, 0)
     assert _recv(m, "COMMAND_ACK", condition=lambda a: a.command == 511).result == 0
     _recv(m, "ATTITUDE")
-    stamps = []
-    deadline = time.monotonic() + 1.5
-    while time.monotonic() < deadline:
-        msg = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
-        if msg is not None:
-            stamps.append(msg.time_boot_ms)
+    stamps = _attitude_stamps(m, 1.5)
     rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
     assert 20.0 <= rate <= 30.0
     m.mav.command_long_send(1, 1, 510, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0)
@@ -190,12 +195,7 @@ def test_telemetry_is_stamped_with_the_simulated_time_to_the_millisecond():
         m.mav.command_long_send(
             1, 1, 511, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE, 20000, 0, 0, 0, 0, 0
         )
-        stamps = []
-        deadline = time.monotonic() + 1.5
-        while time.monotonic() < deadline:
-            msg = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
-            if msg is not None:
-                stamps.append(msg.time_boot_ms)
+        stamps = _attitude_stamps(m, 1.5)
     finally:
         m.close()
         server.close()
