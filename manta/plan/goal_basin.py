@@ -224,12 +224,14 @@ def build_goal_basin(
             uvms, field, states[chosen], q_arm[chosen], target, params, lattice.resolution
         )
         terminal_states[chosen], q_arm[chosen] = settled.states, settled.q_arm
-        e_reach[chosen] = np.minimum(e_reach[chosen], settled.e_g)
-        e_tool[chosen] = np.minimum(e_tool[chosen], settled.e_g)
         d_bt[chosen], e_psi[chosen] = settled.d_bt, settled.e_psi
         body_clearance[chosen] = settled.body_clearance
         m_g[chosen] = settled.m_g
     e_g = np.minimum(e_tool, e_reach)
+    if len(chosen):
+        # the settled pose's own residual: its arm, not the node's transit posture, is
+        # what the candidate hands on
+        e_reach[chosen] = e_g[chosen] = settled.e_g
     delta_q = np.linalg.norm(q_arm - q_tr, axis=1)
 
     strict = (
