@@ -10,8 +10,11 @@ weigh against O(1) shaping terms (our normalisation; the paper gives no units):
 - J_tube = mean_k (d_k / r_tube)^2 + w_out mean_k (sp(d_k - r_tube) / r_tube)^2, d_k the
   distance to the corridor point at the same normalised station;
 - J_anc = w_anc mean_a (||p(u_a) - g_a|| / r_tube)^2 over the corridor anchors;
-- J_clr = sum_k [(sp(phi_pref - phibar_k) / phi_pref)^2 + exp(-phibar_k / phi_pref)]
-  (summed: a gate is a few samples) with phibar_k the smin over the spheres' clearance:
+- J_clr = 1/2 sum_k [(sp(phi_pref - phibar_k) / phi_pref)^2 + exp(-phibar_k / phi_pref)]
+  over the samples and the midpoints of the chords between them (the segments the
+  certifier checks; a 0.3 m slab can fall between two samples: on the 120 benchmark
+  queries the E3 nu = 1.2 median clearance rose from 0.030 to 0.040 m with them), summed
+  (a gate is a few samples), with phibar_k the smin over the spheres' clearance:
   the transit-posture body at t = 0, the current arm at t >= 1 (eq.
   anchored_clearance_refined). The squared deficit holds phibar above phi_pref; the
   exponential keeps "biasing the path toward safer regions" beyond it (paper), with
@@ -163,24 +166,31 @@ class UpperProblem:
         g_ddr[:, :3] += p.w_sm_up * 2 * ddr[:, :3] / (n * l2)
         g_dr[:, 3] += p.w_sm_up * 2 * dr[:, 3] / n
 
-        q_clr = self.model.configuration(r, clr_arm[:, :3], clr_arm[0, 3:])
-        fw_clr = self.model.forward(q_clr)
         w_clr = p.w_clr if ab.upper_clearance else 0.0
         if w_clr > 0:
+            # the samples and the chords' midpoints between them: certification checks the
+            # straight segments between samples, which cut corners a gate's edge sits on
+            r_c = np.vstack([r, 0.5 * (r[:-1] + r[1:])])
+            arm_c = np.vstack([clr_arm[:, :3], 0.5 * (clr_arm[:-1, :3] + clr_arm[1:, :3])])
+            fw_clr = self.model.forward(self.model.configuration(r_c, arm_c, clr_arm[0, 3:]))
             dist, grad = self.field.value_and_gradient(fw_clr.centres.reshape(-1, 3))
-            h = dist.reshape(n, -1) - self.model.radii
+            h = dist.reshape(len(r_c), -1) - self.model.radii
             hm = h[:, self.clear_mask]
             phibar, weights = smin(hm, p.tau_clr)
             sp, slope = softplus(p.phi_pref - phibar, p.beta)
             # summed, not averaged, over the samples: a gate is a few samples of a long
-            # path, and a mean would dilute its deficit below the tube and anchor terms
+            # path, and a mean would dilute its deficit below the tube and anchor terms;
+            # halved, as the midpoints double the count
             tail = np.exp(-phibar / p.phi_pref)
-            terms["clearance"] = w_clr * float(np.sum((sp / p.phi_pref) ** 2 + tail))
-            d_phibar = -w_clr * (2 * sp * slope / p.phi_pref**2 + tail / p.phi_pref)
+            terms["clearance"] = 0.5 * w_clr * float(np.sum((sp / p.phi_pref) ** 2 + tail))
+            d_phibar = -0.5 * w_clr * (2 * sp * slope / p.phi_pref**2 + tail / p.phi_pref)
             g_h = np.zeros_like(h)
             g_h[:, self.clear_mask] = d_phibar[:, None] * weights
-            g_c = g_h[..., None] * grad.reshape(n, -1, 3)
-            g_r += self.model.base_gradient(fw_clr, g_c)
+            g_c = g_h[..., None] * grad.reshape(len(r_c), -1, 3)
+            g_rc = self.model.base_gradient(fw_clr, g_c)
+            g_r += g_rc[:n]
+            g_r[:-1] += 0.5 * g_rc[n:]
+            g_r[1:] += 0.5 * g_rc[n:]
 
         lam = p.lambda_low if ab.arm_surrogate else 0.0
         if lam > 0:
