@@ -16,6 +16,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from manta.model.frames import wrap_angle
+
 #: The paper's sampling rate, 50 Hz (table mcpilco_training_setup).
 CONTROL_PERIOD_S = 0.02
 
@@ -26,12 +28,6 @@ CHANNELS_BY_MODE = {"STABILIZE": STABILIZE_CHANNELS, "MANUAL": MANUAL_CHANNELS}
 #: clockwise seen from above, pitch + = nose up about FRD y): the sign that turns
 #: a body-FLU force/torque on (x, y, z, yaw, roll, pitch) into its channel.
 PILOT_SIGN_FROM_FLU = (1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
-
-
-def wrap_angle(angle):
-    """Wrap radians to (-pi, pi] (numpy arrays or scalars)."""
-    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ import numpy as np
 
 from manta.model import UVMS
 from manta.model.description import TRANSIT_POSTURE
+from manta.model.frames import wrap_angle
 from manta.model.ik import IKParams
 from manta.model.ik import quick_reach as ik_quick_reach
 from manta.model.ik import solve as ik_solve
@@ -106,8 +107,12 @@ class GoalBasin:
         }
 
 
-def _wrap(a):
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+def standoff_and_yaw_error(states: np.ndarray, target: np.ndarray):
+    """d_bt = ||p_g - p_g^b|| and e_psi = |wrap(psi_g - atan2(p_g,y - y_g, p_g,x - x_g))| of
+    base states (B, 4) toward the target (3,)."""
+    d_bt = np.linalg.norm(states[:, :3] - target, axis=1)
+    facing = np.arctan2(target[1] - states[:, 1], target[0] - states[:, 0])
+    return d_bt, np.abs(wrap_angle(states[:, 3] - facing))
 
 
 def goal_score(e_g, d_bt, e_psi, phi, m_g, delta_q, params: PassageParams) -> np.ndarray:
@@ -148,9 +153,7 @@ def build_goal_basin(
     grid = np.stack(np.meshgrid(*near, np.arange(lattice.n_psi), indexing="ij"), -1)
     idx = grid.reshape(-1, 4)
     states = lattice.states(idx)
-    d_bt = np.linalg.norm(states[:, :3] - target, axis=1)
-    facing = np.arctan2(target[1] - states[:, 1], target[0] - states[:, 0])
-    e_psi = np.abs(_wrap(states[:, 3] - facing))
+    d_bt, e_psi = standoff_and_yaw_error(states, target)
     phi = clearance.phi[tuple(idx.T)]
     keep = (
         (d_bt <= params.d_rel_max)
@@ -326,7 +329,7 @@ def settle_terminals(
     r, q = states.copy(), q_arm.copy()
     checked = ~np.isin(np.asarray(uvms.sphere_links), params.contact_links)
     damping2 = params.ik_damping**2
-    best = None
+    iterates = []
     for it in range(params.settle_iterations + 1):
         qf = full_configuration(r, q)
         tool, arm_jac = tool_and_arm_jacobian(uvms.description, qf)
@@ -336,29 +339,14 @@ def settle_terminals(
         d = field.value(centres.reshape(-1, 3)).reshape(centres.shape[:2])
         clear = np.min(d - uvms.sphere_radii[checked], axis=1)
         e_g = np.linalg.norm(target - tool, axis=1)
-        d_bt = np.linalg.norm(target - r[:, :3], axis=1)
-        facing = np.arctan2(target[1] - r[:, 1], target[0] - r[:, 0])
-        e_psi = np.abs(_wrap(r[:, 3] - facing))
+        d_bt, e_psi = standoff_and_yaw_error(r, target)
         m_g = isotropic(arm_jac, params.manipulability_eps)
         sigma = goal_score(e_g, d_bt, e_psi, clear, m_g, np.linalg.norm(q - q_tr, axis=1), params)
         # an iterate counts only while it still meets what validation asked of the node
         sigma = np.where(ok & (clear >= 0.0) & (e_g <= params.ik_accept), sigma, np.inf)
-        if best is None:
+        if it == 0:
             sigma[~np.isfinite(sigma)] = np.finfo(float).max  # the start is always kept
-            best = SettledTerminals(r.copy(), q.copy(), e_g, d_bt, e_psi, clear, m_g, sigma)
-        else:
-            better = sigma < best.sigma
-            for name, value in (
-                ("states", r),
-                ("q_arm", q),
-                ("e_g", e_g),
-                ("d_bt", d_bt),
-                ("e_psi", e_psi),
-                ("body_clearance", clear),
-                ("m_g", m_g),
-                ("sigma", sigma),
-            ):
-                getattr(best, name)[better] = value[better]
+        iterates.append((r.copy(), q.copy(), e_g, d_bt, e_psi, clear, m_g, sigma))
         if it == params.settle_iterations:
             break
         # a fold in the null space, then task-only corrections: the fold is a large step
@@ -366,9 +354,13 @@ def settle_terminals(
         for fold_gain in (params.settle_gain, 0.0, 0.0):
             r, q = _settle_step(uvms, r, q, target, q_tr, fold_gain, damping2)
             r[:, :3] = np.clip(r[:, :3], node[:, :3] - half_cell, node[:, :3] + half_cell)
-            r[:, 3] = node[:, 3] + np.clip(_wrap(r[:, 3] - node[:, 3]), -half_bin, half_bin)
+            r[:, 3] = node[:, 3] + np.clip(wrap_angle(r[:, 3] - node[:, 3]), -half_bin, half_bin)
             q[:, :3] = np.clip(q[:, :3], limits[:3, 0], limits[:3, 1])
-    return best
+    # per candidate, the first iterate of least sigma
+    best = np.argmin(np.stack([iterate[-1] for iterate in iterates]), axis=0)
+    rows = np.arange(b)
+    fields = zip(*iterates, strict=True)
+    return SettledTerminals(*(np.stack(values)[best, rows] for values in fields))
 
 
 def _settle_step(uvms: UVMS, r, q, target, q_tr, fold_gain: float, damping2: float):

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from manta.model.frames import wrap_angle
 from manta.plan.bspline import SplineBasis
 from manta.plan.cross_section import CrossSections, smin, softplus
 from manta.plan.refine_lower import ArmModel, env_terms
@@ -61,7 +62,7 @@ class CorridorReference:
         last lattice node, which lies within half a cell and half a yaw bin of it."""
         states = np.array(corridor.states, dtype=float)
         if terminal is not None:
-            turn = (terminal[3] - states[-1, 3] + np.pi) % (2 * np.pi) - np.pi
+            turn = wrap_angle(terminal[3] - states[-1, 3])
             states[-1] = (*terminal[:3], states[-1, 3] + turn)
         states[:, 3] = np.unwrap(states[:, 3])
         if start_yaw is not None:
