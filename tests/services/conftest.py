@@ -1,9 +1,14 @@
-"""Shared fixtures: a free loopback port per test and a hub peer to connect to."""
+"""Shared fixtures: a free loopback port per test and a hub peer to connect to; reading
+a Rerun recording back."""
 
 from __future__ import annotations
 
+import re
 import socket
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -24,6 +29,26 @@ def wait_until(predicate, timeout_s: float = 10.0, period_s: float = 0.02) -> bo
             return True
         time.sleep(period_s)
     return bool(predicate())
+
+
+RERUN = Path(sys.executable).parent / "rerun"
+
+
+def rrd_entities(path: Path) -> dict[str, str]:
+    """Entity path -> its data columns, from ``rerun rrd print``."""
+    out = subprocess.run(
+        [str(RERUN), "rrd", "print", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+    entities: dict[str, str] = {}
+    for line in out.splitlines():
+        match = re.search(r" - (/\S*) - data columns: \[(.*)\]", line)
+        if match:
+            entities[match.group(1)] = entities.get(match.group(1), "") + match.group(2)
+    return entities
 
 
 @pytest.fixture(name="wait_until")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import signal
 import socket
 import subprocess
@@ -30,6 +29,8 @@ from services.keys import Keys
 from services.recorder import read_recording
 from services.session import ZenohProfile
 from services.supervisor import PROFILE_DIR
+
+from .conftest import rrd_entities
 
 
 def free_port() -> int:
@@ -50,7 +51,6 @@ def wait_until(predicate, timeout_s: float = 10.0, period_s: float = 0.05) -> bo
 pytestmark = pytest.mark.slow
 
 GOAL = np.array([2.0, 1.0, -3.0])
-RERUN = Path(sys.executable).parent / "rerun"
 
 
 def free_udp_port() -> int:
@@ -77,23 +77,6 @@ def sim_profile_for_test(tmp_path: Path) -> tuple[Path, str]:
     path = tmp_path / "sim.toml"
     path.write_text(text)
     return path, hub
-
-
-def rrd_entities(path: Path) -> dict[str, str]:
-    """Entity path -> its data columns, from ``rerun rrd print``."""
-    out = subprocess.run(
-        [str(RERUN), "rrd", "print", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    ).stdout
-    entities: dict[str, str] = {}
-    for line in out.splitlines():
-        match = re.search(r" - (/\S*) - data columns: \[(.*)\]", line)
-        if match:
-            entities[match.group(1)] = entities.get(match.group(1), "") + match.group(2)
-    return entities
 
 
 class Stack:

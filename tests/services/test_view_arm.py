@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import re
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -18,24 +14,7 @@ from services.keys import Keys
 from services.recorder import Recorder, RecorderConfig
 from services.session import Service
 
-RERUN = Path(sys.executable).parent / "rerun"
-
-
-def rrd_entities(path: Path) -> dict[str, str]:
-    """Entity path -> its data columns, from ``rerun rrd print``."""
-    out = subprocess.run(
-        [str(RERUN), "rrd", "print", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    ).stdout
-    entities: dict[str, str] = {}
-    for line in out.splitlines():
-        match = re.search(r" - (/\S*) - data columns: \[(.*)\]", line)
-        if match:
-            entities[match.group(1)] = entities.get(match.group(1), "") + match.group(2)
-    return entities
+from .conftest import rrd_entities
 
 
 def test_arm_sphere_frames_move_with_the_joints_and_keep_the_hull_still():
