@@ -9,6 +9,17 @@ closes everything in ``finally`` on SIGINT/SIGTERM: a Zenoh session left open
 keeps a callback subscriber's threads alive and the process never exits
 (facts/runtime_stack.md, section 1.3).
 
+Watchdog binding: a supervisor starts each child with a fresh random key in
+``MANTA_HEARTBEAT_KEY``; the child takes it out of its environment at start
+and signs every heartbeat with it (HMAC-SHA256 over the payload, in the
+attachment after the sequence number). A heartbeat only counts when its
+signature checks, its pid is the child's and its count goes up, so another
+process publishing ``heartbeat/<name>`` cannot keep a hung service alive.
+
+Rejections (malformed payloads, bad requests, oversize input) go through
+:class:`RejectionLog`: the first of each distinct reason is logged at once,
+repeats only count, with a summary line at most every ``summary_period_s``.
+
 Default on one machine: peers on explicit loopback endpoints, no multicast;
 each service listens on a free port and connects to the supervisor's hub
 endpoint, and gossip meshes the peers (data flows peer to peer). Across
@@ -18,9 +29,12 @@ machines: ``mode="client"`` connected to a router.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import hmac
 import json
 import logging
 import os
+import re
 import signal
 import struct
 import sys
@@ -39,7 +53,11 @@ from services.keys import Keys, check_name
 
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
-HEARTBEAT_PERIOD_S = 0.5
+HEARTBEAT_PERIOD_S = 0.2
+HEARTBEAT_KEY_ENV = "MANTA_HEARTBEAT_KEY"
+MAC_SIZE = 16
+# Payload caps: a subscriber or queryable refuses a larger payload before decoding it.
+MAX_PAYLOAD_BYTES = 1024 * 1024
 
 _LOG_LEVELS = {
     logging.DEBUG: Log.Level.DEBUG,
@@ -142,12 +160,113 @@ SEQUENCE = struct.Struct("<Q")
 
 
 def sequence_of(sample) -> int | None:
-    """The publisher's per-key sequence number a sample carries as attachment (None if absent)."""
+    """The publisher's per-key sequence number a sample carries as attachment (None if absent).
+
+    The attachment is the 8-byte sequence, followed on heartbeats by their signature.
+    """
     attachment = sample.attachment
     if attachment is None:
         return None
     raw = attachment.to_bytes()
-    return SEQUENCE.unpack(raw)[0] if len(raw) == SEQUENCE.size else None
+    if len(raw) not in (SEQUENCE.size, SEQUENCE.size + MAC_SIZE):
+        return None
+    return SEQUENCE.unpack_from(raw)[0]
+
+
+def heartbeat_mac(key: bytes, payload: bytes) -> bytes:
+    """The signature a heartbeat carries: HMAC-SHA256 of its payload, truncated to 16 bytes."""
+    return hmac.new(key, payload, hashlib.sha256).digest()[:MAC_SIZE]
+
+
+def new_heartbeat_key() -> str:
+    """A fresh key for one child's life (hex, as it travels in ``MANTA_HEARTBEAT_KEY``)."""
+    return os.urandom(16).hex()
+
+
+def take_heartbeat_key() -> bytes | None:
+    """This process's heartbeat key, removed from the environment so its children do not
+    inherit it (None when no supervisor started it)."""
+    text = os.environ.pop(HEARTBEAT_KEY_ENV, "")
+    try:
+        return bytes.fromhex(text) if text else None
+    except ValueError:
+        return None
+
+
+def verify_heartbeat(sample, key: bytes) -> msgs.Heartbeat:
+    """The heartbeat of a sample signed with ``key``; ValueError saying why it does not count."""
+    attachment = sample.attachment
+    raw = attachment.to_bytes() if attachment is not None else b""
+    if len(raw) != SEQUENCE.size + MAC_SIZE:
+        raise ValueError("heartbeat is not signed")
+    payload = sample.payload.to_bytes()
+    if not hmac.compare_digest(raw[SEQUENCE.size :], heartbeat_mac(key, payload)):
+        raise ValueError("heartbeat signature does not match the child's key")
+    return msgs.decode(payload, str(sample.encoding), expected=msgs.Heartbeat)
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\b(?:nan|inf)\b", re.I)
+
+
+def reason_of(text: str) -> str:
+    """The distinct reason of a rejection text: its numbers replaced by ``#``, at most 200 chars."""
+    return _NUMBER.sub("#", text)[:200]
+
+
+class RejectionLog:
+    """Rejections counted per distinct reason: the first of each is logged, repeats are counted.
+
+    ``add(text)`` returns the count of its reason. A reason seen again is
+    logged again only as a summary, at most every ``summary_period_s``, with
+    its count, so a flood of one reason leaves a few lines and a rare reason
+    is never hidden behind it. At most ``max_reasons`` reasons are kept
+    (later new ones count under "other"), so a flood of distinct texts is
+    bounded too.
+
+    Example::
+
+        rejections = RejectionLog(lambda level, text: print(text))
+        rejections.add("speed 1e-09 must be in [0.01, 1] m/s")  # logged
+        rejections.add("speed 2e-09 must be in [0.01, 1] m/s")  # counted (same reason)
+    """
+
+    def __init__(
+        self,
+        log: Callable[[int, str], None],
+        summary_period_s: float = 10.0,
+        max_reasons: int = 256,
+    ) -> None:
+        self._log = log
+        self.summary_period_s = summary_period_s
+        self.max_reasons = max_reasons
+        self.counts: dict[str, int] = {}
+        self._logged_count: dict[str, int] = {}
+        self._logged_at: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def add(self, text: str, level: int = logging.WARNING) -> int:
+        reason = reason_of(text)
+        now = time.monotonic()
+        with self._lock:
+            if reason not in self.counts and len(self.counts) >= self.max_reasons:
+                reason = "other"
+            count = self.counts.get(reason, 0) + 1
+            self.counts[reason] = count
+            first = count == 1
+            due = not first and now - self._logged_at.get(reason, 0.0) >= self.summary_period_s
+            if first or due:
+                since = count - self._logged_count.get(reason, 0)
+                self._logged_count[reason] = count
+                self._logged_at[reason] = now
+        if first:
+            self._log(level, f"rejected: {text} (first of this reason)")
+        elif due:
+            self._log(level, f"rejected {count} times ({since} since the last line): {text}")
+        return count
+
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.counts.values())
 
 
 def publish_time_ns(sample) -> int | None:
@@ -173,7 +292,8 @@ class Publisher:
         self.sequence = 0
         self._lock = threading.Lock()
 
-    def put(self, message: Message) -> None:
+    def put(self, message: Message, mac_key: bytes | None = None) -> None:
+        """Publish ``message``; with ``mac_key``, signed (see :func:`heartbeat_mac`)."""
         if not isinstance(message, self.message_type):
             raise TypeError(
                 f"publisher of {self.message_type.DESCRIPTOR.full_name} got "
@@ -183,15 +303,64 @@ class Publisher:
         # Log and event publishers are shared by callback threads: keep the sequence gap-free.
         with self._lock:
             self.sequence += 1
+            attachment = SEQUENCE.pack(self.sequence)
+            if mac_key is not None:
+                attachment += heartbeat_mac(mac_key, payload)
             self._publisher.put(
                 payload,
                 encoding=self.encoding,
-                attachment=SEQUENCE.pack(self.sequence),
+                attachment=attachment,
                 timestamp=self._session.new_timestamp(),
             )
 
     def undeclare(self) -> None:
         self._publisher.undeclare()
+
+
+class SignedHeartbeat:
+    """A liveliness token and a signed heartbeat for a process that is not a :class:`Service`
+    (the simulator's side channel): call :meth:`poll` from the process's own loop.
+
+    ``name`` defaults to ``MANTA_SERVICE`` (the name the supervisor started it under).
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys, name: str | None = None) -> None:
+        self.name = check_name("service", name or os.environ.get("MANTA_SERVICE", "sim"))
+        self._key = take_heartbeat_key()
+        self._token = session.liveliness().declare_token(keys.alive(self.name))
+        zpub = session.declare_publisher(
+            keys.heartbeat(self.name), encoding=msgs.encoding_for(msgs.Heartbeat)
+        )
+        self._publisher = Publisher(session, zpub, msgs.Heartbeat)
+        self.count = 0
+        self._next = 0.0
+
+    def beat(self, state: str = "running") -> None:
+        self.count += 1
+        self._publisher.put(
+            msgs.Heartbeat(
+                header=msgs.header(self.name, seq=self.count),
+                service=self.name,
+                pid=os.getpid(),
+                count=self.count,
+                state=state,
+            ),
+            mac_key=self._key,
+        )
+
+    def poll(self) -> None:
+        """Beat if a heartbeat period has passed since the last one."""
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + HEARTBEAT_PERIOD_S
+            self.beat()
+
+    def undeclare(self) -> None:
+        for entity in (self._publisher, self._token):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - closing goes on
+                pass
 
 
 @dataclass
@@ -227,7 +396,9 @@ class Service:
         self.keys = keys
         self.stop_event = threading.Event()
         self.dropped = DropCounter()
+        self.rejections = RejectionLog(self._log_rejection)
         self.session: zenoh.Session | None = None
+        self._heartbeat_key: bytes | None = None
         self._declared: list = []
         self._heartbeat_count = 0
         self._seq = 0
@@ -236,6 +407,7 @@ class Service:
     # --- lifetime ---------------------------------------------------------
 
     def open(self) -> Service:
+        self._heartbeat_key = take_heartbeat_key()
         self.session = zenoh.open(self.profile.to_config())
         self._heartbeat = self.publisher(self.keys.heartbeat(self.name), msgs.Heartbeat)
         self._log = self.publisher(self.keys.log(self.name), Log)
@@ -288,15 +460,24 @@ class Service:
         key: str,
         message_type: type[Message] | None,
         handler: Callable[[str, Message], None],
+        max_bytes: int = MAX_PAYLOAD_BYTES,
     ):
         """Call ``handler(key, message)`` for each sample that decodes as ``message_type``.
 
-        ``message_type=None`` accepts any MANTA wire type. A payload that does
-        not decode, or whose handler raises, is logged and dropped.
+        ``message_type=None`` accepts any MANTA wire type. A payload larger
+        than ``max_bytes``, one that does not decode, or one whose handler
+        raises, is logged (once per reason) and dropped.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
             key_text = str(sample.key_expr)
+            size = len(sample.payload)
+            if size > max_bytes:
+                self._drop(
+                    key_text,
+                    f"payload on {key_text} of {size} bytes exceeds the limit of {max_bytes} bytes",
+                )
+                return
             try:
                 message = msgs.decode(
                     sample.payload.to_bytes(), str(sample.encoding), expected=message_type
@@ -319,12 +500,14 @@ class Service:
         request_type: type[Message],
         handler: Callable[[Message], Message],
         error_reply: Callable[[str], Message],
+        max_bytes: int = MAX_PAYLOAD_BYTES,
     ):
         """Serve ``key``: decode the request, reply with ``handler(request)``.
 
-        A request that does not decode, or a handler that raises ValueError,
-        gets ``error_reply(text)`` as an ordinary (ok) reply carrying the error,
-        and the service keeps serving.
+        A request larger than ``max_bytes``, one that does not decode, or a
+        handler that raises ValueError, gets ``error_reply(text)`` as an
+        ordinary (ok) reply carrying the error (logged once per reason), and
+        the service keeps serving.
         """
 
         def on_query(query: zenoh.Query) -> None:
@@ -335,14 +518,20 @@ class Service:
                         f"request on {key_text} has no payload: expected "
                         f"{request_type.DESCRIPTOR.full_name}"
                     )
+                size = len(query.payload)
+                if size > max_bytes:
+                    raise msgs.MessageError(
+                        f"request on {key_text} of {size} bytes exceeds the limit of "
+                        f"{max_bytes} bytes"
+                    )
                 encoding = str(query.encoding) if query.encoding is not None else ""
                 request = msgs.decode(query.payload.to_bytes(), encoding, expected=request_type)
                 reply = handler(request)
             except ValueError as exc:
-                self.log(logging.WARNING, f"bad request on {key_text}: {exc}")
+                self.reject(f"bad request on {key_text}: {exc}")
                 reply = error_reply(str(exc))
             except Exception as exc:  # noqa: BLE001 - answer, log, keep serving
-                self.log(logging.ERROR, f"request on {key_text} failed: {exc!r}")
+                self.reject(f"request on {key_text} failed: {exc!r}", logging.ERROR)
                 reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
             payload, encoding = msgs.encode(reply)
             query.reply(query.key_expr, payload, encoding=encoding)
@@ -358,6 +547,7 @@ class Service:
         return msgs.header(self.name, seq=self._seq, frame_id=frame_id)
 
     def beat(self, state: str = "running") -> None:
+        """Publish one heartbeat, signed with the key the supervisor gave this process."""
         self._heartbeat_count += 1
         self._heartbeat.put(
             msgs.Heartbeat(
@@ -366,7 +556,8 @@ class Service:
                 pid=os.getpid(),
                 count=self._heartbeat_count,
                 state=state,
-            )
+            ),
+            mac_key=self._heartbeat_key,
         )
 
     def log(self, level: int, text: str) -> None:
@@ -385,12 +576,18 @@ class Service:
             )
         )
 
-    def _drop(self, key: str, text: str) -> None:
-        count = self.dropped.add(key)
-        # Log the first few and then every hundredth, so a flood cannot drown the log.
-        if count <= 5 or count % 100 == 0:
-            self.log(logging.WARNING, f"{text} (dropped {count} on this key)")
+    def reject(self, text: str, level: int = logging.WARNING) -> int:
+        """Count a rejection under its reason; log the first of each reason (see RejectionLog)."""
+        return self.rejections.add(text, level)
+
+    def _log_rejection(self, level: int, text: str) -> None:
+        self.log(level, text)
+        if self.session is not None:
             self.event(msgs.ServiceEvent.DROPPED_MESSAGE, text)
+
+    def _drop(self, key: str, text: str) -> None:
+        self.dropped.add(key)
+        self.reject(text)
 
     # --- main loop --------------------------------------------------------
 

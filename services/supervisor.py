@@ -2,8 +2,9 @@
 
 | key (under ``manta/<vehicle>/``) | type | does |
 |---|---|---|
-| ``alive/**`` | liveliness | subscribes: a service is up when its token appears |
-| ``heartbeat/**`` | manta.Heartbeat | subscribes: a service silent past its timeout is restarted |
+| ``claim/supervisor/<zid>`` | liveliness | declares: one supervisor per vehicle |
+| ``alive/*`` | liveliness | subscribes: up when its token appears; a lost token is a restart |
+| ``heartbeat/*`` | manta.Heartbeat | subscribes: signed by the child; silence is a restart |
 | ``supervisor/status`` | -> manta.SupervisorStatus | serves (``manta status``) |
 | ``supervisor/stop`` | -> manta.ServiceEvent | serves (``manta down``) |
 | ``events`` | manta.ServiceEvent | publishes started / exited / restarting / silent |
@@ -12,10 +13,30 @@ It is also the hub: it listens on the profile's hub endpoint and every local
 service connects there first; gossip then meshes the peers. Each child runs in
 its own process group; its stdout and stderr go, prefixed ``[name]``, to the
 supervisor's stdout and to ``<log_dir>/<name>.log``.
+
+Watchdog: each child gets a fresh key in ``MANTA_HEARTBEAT_KEY`` and signs its
+heartbeats with it (services.session); a heartbeat counts only if its
+signature checks, its pid is the child's and its count goes up, so another
+process cannot keep a hung child alive. A child is ready when its token is up
+and its first signed heartbeat came (a ``tcp:`` child when its port accepts;
+it is watched by heartbeat once it beats). A running child is killed and
+restarted when it exits, loses its token or falls silent for
+``heartbeat_timeout_s``. The first restart after a stable run
+(``stable_after_s``) is immediate, later ones back off (doubling from
+``backoff_initial_s`` to ``backoff_max_s``), and at most ``max_starts`` starts
+happen in ``start_window_s``.
+
+Children die with the supervisor: each gets PR_SET_PDEATHSIG (SIGKILL) and
+its own process group, which a clean stop kills; their pids go to
+``<log_dir>/supervisor-<vehicle>.pids``, and a supervisor starting after a
+crash kills what is left of them. A second supervisor for a vehicle that has
+one refuses to start (exit code 3) and says who holds it.
 """
 
 from __future__ import annotations
 
+import ctypes
+import json
 import logging
 import os
 import signal
@@ -25,12 +46,21 @@ import sys
 import threading
 import time
 import tomllib
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zenoh
+
 from manta import msgs
 from services.keys import Keys, check_name
-from services.session import Service, ZenohProfile
+from services.session import (
+    HEARTBEAT_KEY_ENV,
+    Service,
+    ZenohProfile,
+    new_heartbeat_key,
+    verify_heartbeat,
+)
 
 READY_KINDS = ("liveliness", "tcp", "none")
 PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
@@ -42,16 +72,17 @@ class ServiceSpec:
 
     command: argv; ``{python}``, ``{vehicle}``, ``{hub}`` are substituted and an
     element ``{zenoh}`` expands to the Zenoh flags of a local peer.
-    ready: "liveliness" (its token ``alive/<name>``), "tcp:HOST:PORT" (a port
-    that accepts) or "none". heartbeat_timeout_s: restart after this much
-    silence (liveliness services only; 0 turns it off).
+    ready: "liveliness" (its token ``alive/<name>`` and a signed heartbeat),
+    "tcp:HOST:PORT" (a port that accepts) or "none". heartbeat_timeout_s:
+    restart after this much silence (0 turns it off); services beat every
+    0.2 s (services.session.HEARTBEAT_PERIOD_S).
     """
 
     name: str
     command: tuple[str, ...]
     ready: str = "liveliness"
     start_timeout_s: float = 30.0
-    heartbeat_timeout_s: float = 3.0
+    heartbeat_timeout_s: float = 1.2
     stop_timeout_s: float = 5.0
     env: tuple[tuple[str, str], ...] = ()
 
@@ -70,8 +101,11 @@ class ServiceSpec:
         for field_name in ("start_timeout_s", "stop_timeout_s"):
             if not 0.1 <= getattr(self, field_name) <= 600.0:
                 raise ValueError(f"service {self.name}: {field_name} must be in [0.1, 600] s")
-        if not 0.0 <= self.heartbeat_timeout_s <= 600.0:
-            raise ValueError(f"service {self.name}: heartbeat_timeout_s must be in [0, 600] s")
+        if not (self.heartbeat_timeout_s == 0.0 or 0.5 <= self.heartbeat_timeout_s <= 600.0):
+            raise ValueError(
+                f"service {self.name}: heartbeat_timeout_s must be 0 (off) or in [0.5, 600] s "
+                f"(got {self.heartbeat_timeout_s})"
+            )
 
 
 def _parse_tcp(ready: str, name: str) -> tuple[str, int]:
@@ -102,6 +136,8 @@ class Profile:
     backoff_initial_s: float = 0.5
     backoff_max_s: float = 10.0
     stable_after_s: float = 10.0
+    max_starts: int = 5
+    start_window_s: float = 60.0
     services: tuple[ServiceSpec, ...] = ()
 
     def __post_init__(self) -> None:
@@ -113,6 +149,12 @@ class Profile:
             raise ValueError(
                 f"profile {self.name}: need 0.01 <= backoff_initial_s <= backoff_max_s <= 600"
             )
+        if not 0.1 <= self.stable_after_s <= 3600.0:
+            raise ValueError(f"profile {self.name}: stable_after_s must be in [0.1, 3600] s")
+        if not 1 <= self.max_starts <= 1000:
+            raise ValueError(f"profile {self.name}: max_starts must be in [1, 1000]")
+        if not 1.0 <= self.start_window_s <= 3600.0:
+            raise ValueError(f"profile {self.name}: start_window_s must be in [1, 3600] s")
 
     def service(self, name: str) -> ServiceSpec:
         for spec in self.services:
@@ -161,6 +203,8 @@ _PROFILE_FIELDS = {
     "backoff_initial_s",
     "backoff_max_s",
     "stable_after_s",
+    "max_starts",
+    "start_window_s",
     "services",
 }
 _SERVICE_FIELDS = {
@@ -209,6 +253,64 @@ def load_profile(name_or_path: str, overrides: dict | None = None) -> Profile:
         return profile_from_dict(path.stem, tomllib.load(stream), overrides)
 
 
+PR_SET_PDEATHSIG = 1
+_LIBC = ctypes.CDLL(None, use_errno=True)
+_PRCTL = _LIBC.prctl
+
+
+def _die_with_parent(parent_pid: int):
+    """preexec_fn: SIGKILL this child when the supervisor dies (and at once if it already has)."""
+
+    def preexec() -> None:
+        _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+    return preexec
+
+
+def _proc_stat(pid: int) -> tuple[int, int] | None:
+    """(session id, start time in clock ticks) of a live process, or None."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as stream:
+            fields = stream.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    # After the command: state ppid pgrp session ... starttime is field 22 (index 19 here).
+    return int(fields[3]), int(fields[19])
+
+
+def kill_orphans(pid_file: Path) -> list[int]:
+    """SIGKILL what a previous supervisor's children left running; the pids killed.
+
+    Every process of a recorded child's session (its own, set by
+    ``start_new_session``) started no earlier than the child is killed, so a
+    reused pid is never touched.
+    """
+    try:
+        recorded = json.loads(pid_file.read_text())
+    except (OSError, ValueError):
+        return []
+    wanted = {int(entry["pid"]): int(entry["start"]) for entry in recorded.values()}
+    killed = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        pid = int(entry)
+        stat = _proc_stat(pid)
+        if stat is None or pid == os.getpid():
+            continue
+        session_id, started = stat
+        if session_id in wanted and started >= wanted[session_id]:
+            try:
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            except ProcessLookupError:
+                pass
+    pid_file.unlink(missing_ok=True)
+    return killed
+
+
 @dataclass
 class Child:
     spec: ServiceSpec
@@ -222,6 +324,12 @@ class Child:
     restart_at: float = 0.0
     backoff_s: float = 0.0
     last_exit_code: int = 0
+    key: bytes = b""
+    beat_count: int = 0
+    token_seen: bool = False
+    token_lost: bool = False
+    rate_limited: bool = False
+    starts: deque = field(default_factory=deque)
     threads: list[threading.Thread] = field(default_factory=list)
 
 
@@ -236,6 +344,7 @@ class Supervisor:
         self._echo_lock = threading.Lock()
         self.log_dir = Path(profile.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.pid_file = self.log_dir / f"supervisor-{profile.vehicle}.pids"
         self.children = {
             spec.name: Child(spec, profile.argv(spec), self.log_dir / f"{spec.name}.log")
             for spec in profile.services
@@ -247,7 +356,7 @@ class Supervisor:
         self._liveliness = session.liveliness().declare_subscriber(
             self.keys.alive(), self._on_token, history=True
         )
-        service.subscribe(self.keys.heartbeat(), msgs.Heartbeat, self._on_heartbeat)
+        self._heartbeats = session.declare_subscriber(self.keys.heartbeat(), self._on_heartbeat)
         self._status = session.declare_queryable(
             f"manta/{self.keys.vehicle}/supervisor/status", self._on_status_query
         )
@@ -260,14 +369,43 @@ class Supervisor:
     def _on_token(self, sample) -> None:
         name = self.keys.service_of(str(sample.key_expr))
         with self._lock:
+            child = self.children.get(name)
             if sample.kind == sample.kind.PUT:
                 self.alive.add(name)
+                if child is not None:
+                    child.token_seen = True
             else:
                 self.alive.discard(name)
+                if child is not None and child.token_seen:
+                    child.token_lost = True
 
-    def _on_heartbeat(self, _key: str, beat: msgs.Heartbeat) -> None:
+    def _on_heartbeat(self, sample) -> None:
+        """Count a heartbeat only when the child it names signed it (see the module doc)."""
+        name = self.keys.service_of(str(sample.key_expr))
         with self._lock:
-            self.last_heartbeat[beat.service] = time.monotonic()
+            child = self.children.get(name)
+            process = child.process if child is not None else None
+            key = child.key if child is not None else b""
+        if child is None or process is None or not key:
+            return
+        try:
+            beat = verify_heartbeat(sample, key)
+        except ValueError as exc:
+            self.service.reject(f"heartbeat/{name} refused: {exc}")
+            return
+        if beat.pid != process.pid or beat.service != name:
+            self.service.reject(
+                f"heartbeat/{name} refused: it names {beat.service!r} pid {beat.pid}, "
+                f"the child is pid {process.pid}"
+            )
+            return
+        with self._lock:
+            if child.process is not process or beat.count <= child.beat_count:
+                if child.process is process:
+                    self.service.reject(f"heartbeat/{name} refused: count {beat.count} replayed")
+                return
+            child.beat_count = beat.count
+            self.last_heartbeat[name] = time.monotonic()
 
     def status(self) -> msgs.SupervisorStatus:
         now = time.monotonic()
@@ -316,18 +454,42 @@ class Supervisor:
                 self._say(child.spec.name, line)
         stream.close()
 
+    def _write_pid_file(self) -> None:
+        entries = {}
+        for name, child in self.children.items():
+            if child.process is not None and child.process.poll() is None:
+                stat = _proc_stat(child.process.pid)
+                if stat is not None:
+                    entries[name] = {"pid": child.process.pid, "start": stat[1]}
+        tmp = self.pid_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(entries))
+        os.replace(tmp, self.pid_file)
+
     def _spawn(self, child: Child) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", **dict(child.spec.env)}
+        key = new_heartbeat_key()
+        env = {
+            **os.environ,
+            "PYTHONUNBUFFERED": "1",
+            **dict(child.spec.env),
+            HEARTBEAT_KEY_ENV: key,
+            "MANTA_SERVICE": child.spec.name,
+        }
         with open(child.log_path, "a", encoding="utf-8") as log:
             log.write(f"--- start {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(child.argv)}\n")
-        child.process = subprocess.Popen(
-            child.argv,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            start_new_session=True,
-        )
+        with self._lock:
+            child.key = bytes.fromhex(key)
+            child.beat_count = 0
+            child.token_seen = child.token_lost = False
+            self.last_heartbeat.pop(child.spec.name, None)
+            child.process = subprocess.Popen(
+                child.argv,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
+                preexec_fn=_die_with_parent(os.getpid()),
+            )
         child.threads = [
             threading.Thread(target=self._pump, args=(child, child.process.stdout), daemon=True)
         ]
@@ -335,9 +497,10 @@ class Supervisor:
             thread.start()
         child.state = "starting"
         child.started_at = time.monotonic()
+        child.starts.append(child.started_at)
         child.ready_at = None
-        with self._lock:
-            self.last_heartbeat.pop(child.spec.name, None)
+        child.rate_limited = False
+        self._write_pid_file()
         self.service.event(
             msgs.ServiceEvent.STARTED,
             f"{child.spec.name} started, pid {child.process.pid}",
@@ -356,7 +519,8 @@ class Supervisor:
             except OSError:
                 return False
         with self._lock:
-            return child.spec.name in self.alive
+            name = child.spec.name
+            return name in self.alive and name in self.last_heartbeat
 
     def _kill(self, child: Child, sig: int) -> None:
         if child.process and child.process.poll() is None:
@@ -369,6 +533,7 @@ class Supervisor:
         if not child.process or child.process.poll() is not None:
             child.state = "stopped"
             return
+        child.state = "stopping"
         self._kill(child, signal.SIGINT)
         try:
             child.process.wait(timeout=child.spec.stop_timeout_s)
@@ -376,6 +541,11 @@ class Supervisor:
             self._say(child.spec.name, "did not stop in time: SIGKILL")
             self._kill(child, signal.SIGKILL)
             child.process.wait(timeout=5.0)
+        # Whatever else is left in its process group goes with it.
+        try:
+            os.killpg(child.process.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
         for thread in child.threads:
             thread.join(timeout=2.0)
         child.last_exit_code = child.process.returncode
@@ -384,15 +554,38 @@ class Supervisor:
     def _schedule_restart(self, child: Child, why: str, kind: int) -> None:
         now = time.monotonic()
         stable = child.ready_at is not None and now - child.ready_at >= self.profile.stable_after_s
-        if stable or child.backoff_s == 0.0:
-            child.backoff_s = self.profile.backoff_initial_s
-        else:
-            child.backoff_s = min(2.0 * child.backoff_s, self.profile.backoff_max_s)
-        child.restart_at = now + child.backoff_s
+        if stable:
+            child.backoff_s = 0.0
+        delay = child.backoff_s
+        child.backoff_s = min(
+            max(2.0 * child.backoff_s, self.profile.backoff_initial_s), self.profile.backoff_max_s
+        )
+        child.restart_at = now + delay
         child.state = "backoff"
-        text = f"{child.spec.name} {why}; restart in {child.backoff_s:.1f} s"
+        text = f"{child.spec.name} {why}; restart in {delay:.1f} s"
         self.service.log(logging.WARNING, text)
         self.service.event(kind, text, exit_code=child.last_exit_code, restarts=child.restarts)
+
+    def _start_allowed_at(self, child: Child, now: float) -> float:
+        """When the start-rate limit lets this child start again (now or later)."""
+        window = self.profile.start_window_s
+        while child.starts and now - child.starts[0] >= window:
+            child.starts.popleft()
+        if len(child.starts) < self.profile.max_starts:
+            return now
+        return child.starts[0] + window
+
+    def _kill_now(self, child: Child, why: str, kind: int) -> None:
+        """SIGKILL a running child that failed its watchdog, and schedule its restart."""
+        self.service.log(logging.WARNING, f"{child.spec.name} {why}: killing")
+        self.service.event(kind, f"{child.spec.name} {why}")
+        self._kill(child, signal.SIGKILL)
+        try:
+            code = child.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            return  # not reaped yet: the next step sees it exit
+        child.last_exit_code = code
+        self._schedule_restart(child, f"{why}, killed", kind)
 
     def _wait_ready(self, child: Child) -> bool:
         deadline = time.monotonic() + child.spec.start_timeout_s
@@ -403,7 +596,7 @@ class Supervisor:
                 child.ready_at = time.monotonic()
                 child.state = "running"
                 return True
-            self.service.stop_event.wait(0.05)
+            self.service.stop_event.wait(0.02)
         return False
 
     def start(self) -> bool:
@@ -428,16 +621,37 @@ class Supervisor:
             self.service.log(logging.INFO, f"{child.spec.name} is up (pid {child.process.pid})")
         return True
 
+    def _watched_by_heartbeat(self, child: Child) -> bool:
+        if child.spec.heartbeat_timeout_s <= 0.0 or child.spec.ready == "none":
+            return False
+        if child.spec.ready == "liveliness":
+            return True
+        with self._lock:  # a tcp: child is watched once it beats (the simulator does)
+            return child.spec.name in self.last_heartbeat
+
     def step(self) -> None:
-        """Watch every child: restart the exited and the silent, after their backoff."""
+        """Watch every child: restart the exited, the token-less and the silent."""
         now = time.monotonic()
         for child in self.children.values():
             if child.state == "backoff":
-                if now >= child.restart_at:
-                    child.restarts += 1
-                    self._spawn(child)
+                if now < child.restart_at:
+                    continue
+                allowed = self._start_allowed_at(child, now)
+                if allowed > now:
+                    child.restart_at = allowed
+                    if not child.rate_limited:
+                        child.rate_limited = True
+                        self.service.log(
+                            logging.ERROR,
+                            f"{child.spec.name}: {self.profile.max_starts} starts within "
+                            f"{self.profile.start_window_s:.0f} s (max_starts); next start in "
+                            f"{allowed - now:.1f} s",
+                        )
+                    continue
+                child.restarts += 1
+                self._spawn(child)
                 continue
-            if child.process is None or child.state == "stopped":
+            if child.process is None or child.state in ("stopped", "stopping"):
                 continue
             code = child.process.poll()
             if code is not None:
@@ -451,50 +665,129 @@ class Supervisor:
                 elif now - child.started_at > child.spec.start_timeout_s:
                     self._kill(child, signal.SIGKILL)
                 continue
+            with self._lock:
+                token_lost = child.token_lost
+                last = self.last_heartbeat.get(child.spec.name, child.ready_at)
+            if token_lost:
+                self._kill_now(child, "lost its liveliness token", msgs.ServiceEvent.SILENT)
+                continue
             timeout = child.spec.heartbeat_timeout_s
-            if child.spec.ready == "liveliness" and timeout > 0:
-                with self._lock:
-                    last = self.last_heartbeat.get(child.spec.name, child.ready_at)
-                if now - last > timeout:
-                    self.service.log(
-                        logging.WARNING, f"{child.spec.name} silent for {now - last:.1f} s: killing"
-                    )
-                    self.service.event(msgs.ServiceEvent.SILENT, f"{child.spec.name} silent")
-                    self._kill(child, signal.SIGKILL)
+            if self._watched_by_heartbeat(child) and now - last > timeout:
+                self._kill_now(
+                    child,
+                    f"sent no valid heartbeat for {now - last:.2f} s",
+                    msgs.ServiceEvent.SILENT,
+                )
 
     def stop(self) -> None:
         """Stop every child, last started first."""
         for child in reversed(list(self.children.values())):
             self._stop_child(child)
+        self.pid_file.unlink(missing_ok=True)
         self.service.log(logging.INFO, "all services stopped")
 
     def close(self) -> None:
-        for entity in (self._status, self._stop, self._liveliness):
+        for entity in (self._status, self._stop, self._heartbeats, self._liveliness):
             try:
                 entity.undeclare()
             except Exception:  # noqa: BLE001 - closing goes on
                 pass
 
 
+class AlreadySupervised(RuntimeError):
+    """Another supervisor holds the vehicle, or its hub endpoint is taken."""
+
+
+def claim_key(vehicle: str, zid: str = "*") -> str:
+    return f"manta/{check_name('vehicle', vehicle)}/claim/supervisor/{zid}"
+
+
+def claim_holders(profile: Profile, timeout_s: float = 1.0) -> list[str]:
+    """The zids holding the vehicle's supervisor claim, seen from the hub or router."""
+    endpoint = profile.router or profile.hub
+    probe = ZenohProfile(mode="client", listen=(), connect=(endpoint,))
+    try:
+        session = zenoh.open(probe.to_config())
+    except zenoh.ZError:
+        return []  # nothing answers there, so nobody supervises through it
+    try:
+        replies = session.liveliness().get(claim_key(profile.vehicle), timeout=timeout_s)
+        return sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None)
+    finally:
+        session.close()
+
+
+def open_claimed(profile: Profile) -> tuple[Service, object]:
+    """The supervisor's session and its claim token; AlreadySupervised saying why not.
+
+    Checked before binding the hub, and again once the claim is declared (two
+    supervisors racing on a router: the lower zid keeps it).
+    """
+    holders = claim_holders(profile)
+    where = profile.router or profile.hub
+    if holders:
+        raise AlreadySupervised(
+            f"vehicle {profile.vehicle!r} is already supervised "
+            f"(claim {claim_key(profile.vehicle)} held by zid {', '.join(holders)} at {where}); "
+            "stop that stack first (manta down)"
+        )
+    service = Service("supervisor", profile.supervisor_zenoh(), Keys(profile.vehicle))
+    try:
+        service.open()
+    except zenoh.ZError as exc:
+        raise AlreadySupervised(
+            f"cannot open the supervisor's Zenoh session at {where}: {str(exc).split(' at ')[0]} "
+            "(another stack or process uses that endpoint? see manta status)"
+        ) from None
+    zid = str(service.session.zid())
+    token = service.session.liveliness().declare_token(claim_key(profile.vehicle, zid))
+    time.sleep(0.2)
+    replies = service.session.liveliness().get(claim_key(profile.vehicle), timeout=1.0)
+    others = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None)
+    if any(other < zid for other in others if other != zid):
+        token.undeclare()
+        service.close()
+        raise AlreadySupervised(
+            f"vehicle {profile.vehicle!r} was claimed at the same time by zid "
+            f"{', '.join(o for o in others if o != zid)}; it keeps it"
+        )
+    return service, token
+
+
 def run(profile: Profile, echo=sys.stdout, install_signals: bool = True) -> int:
-    """Run a profile in the foreground until Ctrl-C, SIGTERM or ``manta down``."""
+    """Run a profile in the foreground until Ctrl-C, SIGTERM or ``manta down``.
+
+    Returns 0 after a clean stop, 3 when the vehicle already has a supervisor.
+    """
     logging.basicConfig(
         level=logging.INFO, stream=sys.stderr, format="%(asctime)s supervisor %(message)s"
     )
-    service = Service("supervisor", profile.supervisor_zenoh(), Keys(profile.vehicle))
+    try:
+        service, claim = open_claimed(profile)
+    except AlreadySupervised as exc:
+        print(f"supervisor: refusing to start profile {profile.name}: {exc}", file=sys.stderr)
+        return 3
     if install_signals:
         service.install_signal_handlers()
-    service.open()
     supervisor = None
     try:
+        orphans = kill_orphans(Path(profile.log_dir) / f"supervisor-{profile.vehicle}.pids")
+        if orphans:
+            service.log(
+                logging.WARNING, f"killed {len(orphans)} orphans of a previous run: {orphans}"
+            )
         supervisor = Supervisor(profile, service, echo=echo)
         if supervisor.start():
             service.log(logging.INFO, f"profile {profile.name} up: {', '.join(profile.names)}")
-            service.spin(supervisor.step, period_s=0.1)
+            service.spin(supervisor.step, period_s=0.05)
     finally:
         if supervisor is not None:
             supervisor.stop()
             supervisor.close()
+        try:
+            claim.undeclare()
+        except Exception:  # noqa: BLE001 - closing goes on
+            pass
         service.close()
     return 0
 

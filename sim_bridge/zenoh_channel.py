@@ -6,6 +6,7 @@
 | ``sim/reset`` | VehicleState (optional) -> VehicleReply | queryable: reset plant + autopilot |
 | ``sim/map/update`` | manta.MapUpdate | subscribed: change the simulated world live |
 | ``map/update`` | manta.MapUpdate | published after a world change (``announce_map_updates``) |
+| ``alive/sim``, ``heartbeat/sim`` | token, manta.Heartbeat | from the simulator loop (watchdog) |
 
 Ground truth is the plant's true state in the world frame (z up): position,
 attitude (world <- body), body-FLU velocities, the arm's q1..q5; the header
@@ -211,6 +212,12 @@ class ZenohChannel:
             )
             self._map_sub = self.session.declare_subscriber(self.map_command_key, self._on_map)
             self._reset_queryable = self.session.declare_queryable(self.reset_key, self._on_reset)
+            # Liveliness and a signed heartbeat from the simulator loop (poll): the
+            # supervisor restarts a simulator that hangs or is stopped.
+            from services.keys import Keys
+            from services.session import SignedHeartbeat
+
+            self._alive = SignedHeartbeat(self.session, Keys(c.vehicle))
         except Exception:
             self.session.close()
             raise
@@ -279,6 +286,7 @@ class ZenohChannel:
         """Apply queued resets and map updates; publish ground truth when due."""
         if self._closed.is_set():
             return
+        self._alive.poll()
         while True:
             try:
                 job = self._jobs.get_nowait()
@@ -386,6 +394,7 @@ class ZenohChannel:
                 )
                 job.done.set()
         try:
+            self._alive.undeclare()
             for entity in (self._reset_queryable, self._map_sub, self._announce, self._truth):
                 try:
                     entity.undeclare()
