@@ -15,6 +15,7 @@ lockstep alike. Frames: the autopilot already speaks NED/FRD.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -26,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from manta.model import frames
 from sim_bridge.autopilot import Autopilot, Mode, NavigationEstimate
 from sim_bridge.autopilot.params import ParameterStore
+from sim_bridge.signing import VehicleSigning
 from sim_bridge.transport import Link, Transport
 
 FIRMWARE_VERSION = (4, 5, 7)
@@ -202,8 +204,12 @@ class MavlinkEndpoint:
         transports: Iterable[Transport] = (),
         origin: tuple[float, float, float] = (47.3977, 8.5456, 0.0),
         heartbeat_on_wall_clock: bool = False,
+        emulate_startup: bool = True,
     ):
         self.vehicle = vehicle
+        # A served vehicle boots as a real one does: estimate, heading and position
+        # invalid for a while, arming refused until then (Autopilot.estimate).
+        vehicle.autopilot.emulate_startup = emulate_startup
         self.transports: list[Transport] = list(transports)
         self.origin = origin
         self.heartbeat_on_wall_clock = heartbeat_on_wall_clock
@@ -216,6 +222,8 @@ class MavlinkEndpoint:
         # messages of one read apply in their order: frame, step, command, frame, step).
         self.on_pilot_frame: Callable[[], None] | None = None
         self.boot_wall = time.time()
+        # MAVLink2 signing (SETUP_SIGNING), as ArduSub: off until a key is set.
+        self.signing = VehicleSigning()
         self._handlers: dict[str, Callable] = {
             "HEARTBEAT": self._on_heartbeat,
             "MANUAL_CONTROL": self._on_manual_control,
@@ -234,6 +242,7 @@ class MavlinkEndpoint:
             "MISSION_REQUEST_LIST": self._on_mission_request_list,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "TIMESYNC": self._on_timesync,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
         self._builders: dict[int, Callable[[LinkState, VehicleTelemetry], object | None]] = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
@@ -300,6 +309,7 @@ class MavlinkEndpoint:
             }
             state = LinkState(link=link, group=group, mav=_mavlink(self.sysid), stream_rates=rates)
             self.links[link] = state
+        self.signing.attach(state.mav, link)
         return state
 
     def _interval(self, state: LinkState, msg_id: int) -> float | None:
@@ -391,7 +401,7 @@ class MavlinkEndpoint:
         in lockstep), the pending parameter stream, STATUSTEXTs and mode-change beats."""
         now = self.vehicle.time
         wall = time.monotonic()
-        telemetry = self.vehicle.telemetry()
+        telemetry = self._telemetry()
         if self.autopilot.mode_changed:
             self.autopilot.mode_changed = False
             self._broadcast(lambda s: self._heartbeat(s, telemetry))
@@ -415,6 +425,14 @@ class MavlinkEndpoint:
                     self._send_built(state, builder(state, telemetry))
                     due += interval
                     state.next_due[msg_id] = due if due > now else now + interval
+
+    def _telemetry(self) -> VehicleTelemetry:
+        """The vehicle's telemetry with the estimate the autopilot has (start-up applied)."""
+        telemetry = self.vehicle.telemetry()
+        estimate = self.autopilot.estimate(telemetry.nav)
+        if estimate is telemetry.nav:
+            return telemetry
+        return dataclasses.replace(telemetry, nav=estimate)
 
     def _send_built(self, state: LinkState, built) -> None:
         if isinstance(built, list):
@@ -452,14 +470,23 @@ class MavlinkEndpoint:
         )
 
     def _sys_status(self, state, tel):
+        ap = self.autopilot
         health = (
             SENSORS
             if tel.nav.depth_healthy
             else SENSORS & ~(mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
         )
+        if not ap.ahrs_aligned:
+            health &= ~mavlink.MAV_SYS_STATUS_AHRS
+        if not ap.battery_healthy:
+            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        # As ArduPilot: the pre-arm bit is present and enabled, healthy when checks pass.
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        if ap.armed or not ap.prearm_failures() and ap.battery_healthy:
+            health |= prearm
         return state.mav.sys_status_encode(
-            SENSORS,
-            SENSORS,
+            SENSORS | prearm,
+            SENSORS | prearm,
             health,
             150,
             int(tel.battery_voltage * 1000),
@@ -683,6 +710,11 @@ class MavlinkEndpoint:
         )
 
     def _ekf_status_report(self, state, tel):
+        if not self.autopilot.ahrs_aligned:
+            # ArduPilot: UNINITIALIZED until the EKF starts, then no flag until the
+            # tilt and yaw alignments are complete.
+            flags = 0 if self.autopilot.ekf_started else mavlink.EKF_UNINITIALIZED
+            return state.mav.ekf_status_report_encode(flags, 0.0, 0.0, 0.0, 0.0, 0.0)
         flags = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_VERT_ABS
         if tel.nav.position_ok:
             flags |= (
@@ -909,7 +941,7 @@ class MavlinkEndpoint:
     def _request_message(self, state, msg_id: float) -> int:
         if not _finite(msg_id) or int(msg_id) not in self._builders:
             return MAV_RESULT_FAILED
-        built = self._builders[int(msg_id)](state, self.vehicle.telemetry())
+        built = self._builders[int(msg_id)](state, self._telemetry())
         if built is None:
             return MAV_RESULT_FAILED
         self._send_built(state, built)
@@ -1095,3 +1127,11 @@ class MavlinkEndpoint:
     def _on_timesync(self, state, msg):
         if msg.tc1 == 0:
             self._send(state, state.mav.timesync_encode(int(time.monotonic_ns()), msg.ts1))
+
+    def _on_setup_signing(self, state, msg):
+        refusal = self.signing.setup(msg.secret_key, msg.initial_timestamp, self.autopilot.armed)
+        if refusal is not None:
+            self.autopilot.send_text(mavlink.MAV_SEVERITY_WARNING, refusal)
+            return
+        for link_state in self.links.values():  # every link, at once (load_signing_key)
+            self.signing.attach(link_state.mav, link_state.link)

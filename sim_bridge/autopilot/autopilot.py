@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
@@ -150,6 +150,11 @@ class Autopilot:
         self.dt = 1.0 / control_rate_hz
         self._mixer: tuple[int, MixerSettings] | None = None
         self.status_texts: deque[tuple[int, str]] = deque(maxlen=64)
+        # The start-up a real autopilot goes through (SIM_AHRS_ALIGN, SIM_POS_DELAY,
+        # SIM_BATT_DELAY after boot): on where the vehicle is served over MAVLink (the
+        # endpoint turns it on), off in-process, where benchmarks arm at time 0.
+        self.emulate_startup = False
+        self._nav: NavigationEstimate | None = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -165,7 +170,8 @@ class Autopilot:
         self.last_pilot_input = 0.0
         self.last_gcs_seen = -math.inf
         self.gcs_seen = False
-        self.nav: NavigationEstimate | None = None
+        self.nav = None
+        self._startup_reported = 0
         self.home_ned = np.zeros(3)
         self.motor_inputs = MotorInputs()
         self.pwm = np.full(8, 1500, dtype=np.int64)
@@ -181,6 +187,65 @@ class Autopilot:
         self.position_hold_ne: np.ndarray | None = None
         self.at_surface = False
         self._params_version = self.params.version
+
+    # --------------------------------------------------------------- start-up
+    @property
+    def nav(self) -> NavigationEstimate | None:
+        """The EKF's estimate: what the sensors give, as far as start-up lets it know it."""
+        return self._nav
+
+    @nav.setter
+    def nav(self, value: NavigationEstimate | None) -> None:
+        self._nav = self.estimate(value)
+
+    @property
+    def ahrs_aligned(self) -> bool:
+        """The EKF has its attitude and heading (ATTITUDE.yaw reads 0 until then)."""
+        return not self.emulate_startup or self.now >= self.params["SIM_AHRS_ALIGN"]
+
+    @property
+    def ekf_started(self) -> bool:
+        """The EKF runs (EKF_STATUS_REPORT stops saying UNINITIALIZED), half-way to alignment."""
+        return not self.emulate_startup or self.now >= 0.5 * self.params["SIM_AHRS_ALIGN"]
+
+    @property
+    def position_source_up(self) -> bool:
+        """The positioning system feeds the EKF (after the alignment, whatever its delay)."""
+        return self.ahrs_aligned and (
+            not self.emulate_startup or self.now >= self.params["SIM_POS_DELAY"]
+        )
+
+    @property
+    def battery_healthy(self) -> bool:
+        return not self.emulate_startup or self.now >= self.params["SIM_BATT_DELAY"]
+
+    def estimate(self, nav: NavigationEstimate | None) -> NavigationEstimate | None:
+        """``nav`` (the sensors' truth) as the EKF reports it at :attr:`now`.
+
+        Before the heading alignment the yaw is exactly 0 and there is no horizontal
+        position; then the heading jumps to the true one; the position appears once
+        the position source is up. After start-up (or without its emulation) ``nav``.
+        """
+        if nav is None or self.position_source_up:
+            return nav
+        if self.ahrs_aligned:
+            if nav.position_ned is None:
+                return nav
+            return replace(nav, position_ned=None, velocity_ned=None)
+        rpy = np.array([nav.rpy[0], nav.rpy[1], 0.0])
+        return replace(nav, rpy=rpy, position_ned=None, velocity_ned=None)
+
+    def _report_startup(self) -> None:
+        """The STATUSTEXTs ArduPilot's EKF3 sends as it starts (one per stage reached)."""
+        stages = (
+            (self.ekf_started, "EKF3 IMU0 initialised"),
+            (self.ahrs_aligned, "EKF3 IMU0 tilt alignment complete"),
+            (self.ahrs_aligned, "EKF3 IMU0 MAG0 initial yaw alignment complete"),
+            (self.position_source_up, "EKF3 IMU0 origin set"),
+        )
+        while self._startup_reported < len(stages) and stages[self._startup_reported][0]:
+            self.send_text(SEVERITY_INFO, stages[self._startup_reported][1])
+            self._startup_reported += 1
 
     @property
     def system_status(self) -> int:
@@ -236,7 +301,11 @@ class Autopilot:
         functions |= {self.params[f"BTN{i}_SFUNCTION"] for i in range(16)}
         if not functions & {P.BUTTON_DISARM, P.BUTTON_ARM_TOGGLE}:
             failures.append("Must assign a disarm or arm_toggle button")
-        if self.nav is None or not self.nav.finite:
+        if not self.ekf_started:
+            failures.append("AHRS: EKF3 not started")
+        elif not self.ahrs_aligned:
+            failures.append("AHRS: EKF3 waiting for yaw alignment")
+        elif self.nav is None or not self.nav.finite:
             failures.append("AHRS not healthy")
         elif not self.nav.depth_healthy:
             failures.append("Depth sensor not healthy")
@@ -251,6 +320,10 @@ class Autopilot:
             if failures:
                 for failure in failures:
                     self.send_text(SEVERITY_CRITICAL, f"PreArm: {failure}")
+                return False
+            if self.params["ARMING_CHECK"] != 0 and not self.battery_healthy:
+                # An arm-time check (AP_Arming::arm_checks), hence "Arm:", not "PreArm:".
+                self.send_text(SEVERITY_CRITICAL, "Arm: Battery 1 unhealthy")
                 return False
         self.armed = True
         if self.nav is not None and self.nav.position_ok:
@@ -538,6 +611,9 @@ class Autopilot:
         """
         self.now = float(now)
         self.nav = nav
+        nav = self.nav  # the estimate, not the truth: the autopilot flies what it knows
+        if self.emulate_startup:
+            self._report_startup()
         if self.params.version != self._params_version:
             self.params_changed()
         self.rc.update(self.now)

@@ -221,6 +221,14 @@ def _specs() -> list[ParameterSpec]:
     add("GPS_TYPE", 0, INT8, 0, 50)
     add("LIGHTS_STEPS", 8, INT8, 1, 10)
     add("SIM_SPEEDUP", 1, REAL32, 0.1, 1000)
+    # SITL-only: the start-up the served simulator emulates (s of simulated time after
+    # boot; 0 = at once). The EKF reports no attitude, and ATTITUDE.yaw reads exactly 0,
+    # until the heading alignment at SIM_AHRS_ALIGN; no horizontal position
+    # (LOCAL_POSITION_NED absent) until the position source is up at SIM_POS_DELAY; the
+    # battery monitor reads unhealthy (arming refused) until SIM_BATT_DELAY.
+    add("SIM_AHRS_ALIGN", 1.5, REAL32, 0, 600)
+    add("SIM_POS_DELAY", 2.5, REAL32, 0, 600)
+    add("SIM_BATT_DELAY", 1.0, REAL32, 0, 600)
     for spec in s:
         if len(spec.name) > 16:
             raise AssertionError(f"parameter name {spec.name!r} is longer than 16 characters")

@@ -59,6 +59,19 @@ def _keep_pilot_alive(client):
     client.mav.manual_control_send(client.target_system, 0, 0, 500, 0, 0)
 
 
+def _wait_ready(client, timeout=10.0):
+    """Until SYS_STATUS says the pre-arm checks pass: the served vehicle boots as
+    ArduSub does (estimate, heading, battery not ready at first; test_startup.py)."""
+    prearm = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+    status = _recv(
+        client,
+        "SYS_STATUS",
+        timeout=timeout,
+        condition=lambda s: s.onboard_control_sensors_health & prearm,
+    )
+    assert status is not None, "the vehicle never passed its pre-arm checks"
+
+
 def test_pymavlink_standard_flow_sets_mode_arms_and_streams(served):
     server, connect = served
     m = connect()
@@ -67,6 +80,7 @@ def test_pymavlink_standard_flow_sets_mode_arms_and_streams(served):
     assert hb.autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.base_mode == 81
     assert m.target_system == 1 and hb.get_srcComponent() == 1
     assert m.mode_mapping()["POSHOLD"] == 16 and m.mode_mapping()["MANUAL"] == 19
+    _wait_ready(m)
     m.set_mode("STABILIZE")
     ack = _recv(m, "COMMAND_ACK", condition=lambda a: a.command == 176)
     assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
@@ -87,6 +101,7 @@ def test_servo_output_raw_equals_the_mixer_formula_for_rc_overrides(served):
     server, connect = served
     m = connect()
     m.wait_heartbeat(timeout=5)
+    _wait_ready(m)
     m.arducopter_arm()
     _recv(m, "COMMAND_ACK", condition=lambda a: a.command == 400)
     settings = MixerSettings()
@@ -115,6 +130,7 @@ def test_manual_control_from_another_sysid_is_dropped_but_arming_works(served):
     server, connect = served
     m = connect(source_system=200)
     m.wait_heartbeat(timeout=5)
+    _wait_ready(m)
     m.arducopter_arm()
     assert _recv(m, "COMMAND_ACK", condition=lambda a: a.command == 400).result == 0
     for _ in range(10):

@@ -10,6 +10,9 @@ from manta.model import frames
 from sim_bridge.simulator import Simulator, SimulatorServer
 from sim_bridge.transport import TcpServer
 
+# The served vehicle's start-up emulation off (its own tests: test_startup.py).
+READY_AT_BOOT = {"SIM_AHRS_ALIGN": 0.0, "SIM_POS_DELAY": 0.0, "SIM_BATT_DELAY": 0.0}
+
 
 def _fly(sim, seconds, **pilot):
     for _ in range(round(seconds / sim.control_period)):
@@ -194,7 +197,7 @@ def test_live_lockstep_path_matches_the_in_process_path():
         reference.step()
         expected.append(reference.nav.position_ned.copy())
 
-    live = Simulator()
+    live = Simulator(params=READY_AT_BOOT)  # compared step for step with in-process
     tcp = TcpServer("127.0.0.1", 0)
     server = SimulatorServer(live, [tcp], lockstep=True)
     server.start()
@@ -251,7 +254,7 @@ def test_lockstep_steps_each_pilot_frame_of_one_read_before_the_next_message():
         reference.step()
         expected.append(reference.autopilot.pwm.tolist())
 
-    live = Simulator()
+    live = Simulator(params=READY_AT_BOOT)  # compared step for step with in-process
     tcp = TcpServer("127.0.0.1", 0)
     server = SimulatorServer(live, [tcp], lockstep=True)
     server.start()
