@@ -117,6 +117,8 @@ class ControllerConfig:
     command_arm: bool = False
     realtime_priority: int = 0
     policy: str = ""
+    # MAVLink2 signing key file (sim_bridge.signing's formats); "" = unsigned link.
+    mavlink_key: str = ""
 
     def __post_init__(self) -> None:
         if self.reach:
@@ -341,6 +343,14 @@ class Controller:
             source_component=mavutil.mavlink.MAV_COMP_ID_MISSIONPLANNER,
             autoreconnect=True,
         )
+        if config.mavlink_key:
+            from sim_bridge.signing import enable_client_signing, load_key_file
+
+            enable_client_signing(
+                self.link,
+                load_key_file(config.mavlink_key),
+                logger=lambda text: service.log(logging.WARNING, text),
+            )
         self.telemetry = Telemetry()
         self.send_lock = threading.Lock()
         # step() runs on the reader thread per ATTITUDE, and from the watchdog when it stops.
@@ -772,6 +782,7 @@ def main(service: Service, args) -> None:
         command_arm=args.command_arm,
         realtime_priority=args.realtime_priority,
         policy=args.policy,
+        mavlink_key=args.mavlink_key,
     )
     controller = Controller(service, config)
     arm = f", arm {controller.arm.description}" if controller.arm is not None else ""
@@ -824,6 +835,13 @@ def add_arguments(parser) -> None:
         default=ControllerConfig.policy,
         metavar="FILE",
         help="fly this MC-PILCO policy file (manta learn's policy.bin) from the start, not PD",
+    )
+    parser.add_argument(
+        "--mavlink-key",
+        default=ControllerConfig.mavlink_key,
+        metavar="FILE",
+        help="sign MAVLink2 with this key file and accept only signed frames "
+        "(32 raw bytes, 64 hex digits, or a pass phrase hashed with SHA-256 as MAVProxy does)",
     )
 
 

@@ -35,6 +35,13 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--mavlink", default=None, metavar="CONN", help="talk MAVLink directly (GUIDED setpoint)"
     )
+    parser.add_argument(
+        "--mavlink-key",
+        default=None,
+        metavar="FILE",
+        help="with --mavlink: MAVLink2 signing key file (32 raw bytes, 64 hex digits, "
+        "or a pass phrase hashed with SHA-256 as MAVProxy does)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -48,6 +55,8 @@ def _check(args) -> None:
         raise ValueError(f"--tolerance must be in [0.01, 10] m (got {args.tolerance})")
     if not 1.0 <= args.timeout <= 3600.0:
         raise ValueError(f"--timeout must be in [1, 3600] s (got {args.timeout})")
+    if getattr(args, "mavlink_key", None) and not args.mavlink:
+        raise ValueError("--mavlink-key signs the --mavlink link; give --mavlink CONN too")
 
 
 def run(args) -> int:
@@ -187,9 +196,14 @@ def _send_mavlink(args) -> int:
     from services.controller import SUB_MODES
 
     mav = mavutil.mavlink
+    from sim_bridge.signing import enable_client_signing, load_key_file
+
+    key = load_key_file(args.mavlink_key) if getattr(args, "mavlink_key", None) else None
     link = mavutil.mavlink_connection(
         args.mavlink, source_system=255, source_component=mav.MAV_COMP_ID_MISSIONPLANNER
     )
+    if key is not None:  # sign what we send, accept only signed frames back
+        enable_client_signing(link, key, logger=print)
     try:
         if link.wait_heartbeat(timeout=15) is None:
             print(f"manta send: no heartbeat on {args.mavlink} within 15 s")
