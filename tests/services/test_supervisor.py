@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import zenoh
@@ -13,6 +16,13 @@ import zenoh
 from manta import msgs
 from services.session import ZenohProfile
 from services.supervisor import load_profile, profile_from_dict
+from tests.services.test_watchdog import (
+    observer,
+    start_supervisor,
+    stop_supervisor,
+    wait_running,
+)
+from tests.services.test_watchdog import write_profile as write_profile_text
 
 
 def query_status(session, vehicle: str) -> msgs.SupervisorStatus | None:
@@ -113,3 +123,152 @@ def test_shipped_vehicle_and_topside_profiles_use_the_router():
     assert load_profile("vehicle").router == "tcp/127.0.0.1:7447"
     assert load_profile("topside").router.endswith(":7447")
     assert load_profile("sim").router == ""
+
+
+def _running(pid: int) -> bool:
+    """A live process (a zombie waiting for its reaper counts as dead)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stream:
+            return stream.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+SLEEPERS = """
+[[services]]
+name = "recorder"
+command = ["{python}", "-m", "services.recorder", "{zenoh}", "--out", "REC"]
+[[services]]
+name = "planner"
+command = ["{python}", "-m", "services.planner", "{zenoh}"]
+"""
+
+
+def test_children_die_with_a_killed_supervisor(tmp_path, hub_endpoint, wait_until):
+    """Defect 11: a SIGKILLed supervisor left every service running as an orphan."""
+    vehicle = "sup2"
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        SLEEPERS.replace("REC", str(tmp_path / "rec")),
+    )
+    supervisor = start_supervisor(profile)
+    session = observer(hub_endpoint)
+    try:
+        wait_running(session, vehicle, "planner", wait_until)
+        pids = [s.pid for s in query_status(session, vehicle).services]
+        assert all(pid > 0 for pid in pids) and len(pids) == 2
+        supervisor.kill()
+        supervisor.wait(timeout=10)
+        assert wait_until(lambda: not any(_running(pid) for pid in pids), timeout_s=10.0)
+        # Nothing of that stack still holds a token.
+        assert wait_until(
+            lambda: not list(session.liveliness().get(f"manta/{vehicle}/alive/*", timeout=0.5)),
+            timeout_s=15.0,
+            period_s=0.2,
+        )
+    finally:
+        session.close()
+        stop_supervisor(supervisor)
+
+
+def test_a_restarted_supervisor_kills_the_orphans_of_the_last_run(
+    tmp_path, hub_endpoint, wait_until
+):
+    """What a crash left (the pid file names it) is killed before anything starts again."""
+    vehicle = "sup3"
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    orphan = subprocess.Popen(["sleep", "120"], start_new_session=True)
+    with open(f"/proc/{orphan.pid}/stat") as stream:
+        started = int(stream.read().rsplit(")", 1)[1].split()[19])
+    (log_dir / f"supervisor-{vehicle}.pids").write_text(
+        json.dumps({"planner": {"pid": orphan.pid, "start": started}})
+    )
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        log_dir,
+        SLEEPERS.replace("REC", str(tmp_path / "rec")).split('[[services]]\nname = "planner"')[0],
+    )
+    supervisor = start_supervisor(profile)
+    try:
+        assert wait_until(lambda: orphan.poll() is not None, timeout_s=30.0)
+        assert orphan.returncode == -signal.SIGKILL
+    finally:
+        if orphan.poll() is None:
+            orphan.kill()
+        text = stop_supervisor(supervisor)
+    assert f"killed 1 orphans of a previous run: [{orphan.pid}]" in text
+
+
+def test_a_second_supervisor_for_the_same_vehicle_refuses(tmp_path, hub_endpoint, wait_until):
+    """Defect 11: a second ``manta up`` ran two controllers, planners and recorders."""
+    vehicle = "sup4"
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        SLEEPERS.replace("REC", str(tmp_path / "rec")).split('[[services]]\nname = "planner"')[0],
+    )
+    first = start_supervisor(profile)
+    session = observer(hub_endpoint)
+    try:
+        wait_running(session, vehicle, "recorder", wait_until)
+        second = subprocess.run(
+            [sys.executable, "-m", "services.supervisor", "--profile", str(profile)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert second.returncode == 3
+        assert f"vehicle '{vehicle}' is already supervised" in second.stderr
+        assert "Traceback" not in second.stderr + second.stdout
+        # The first one's stack is untouched: still one recorder, never restarted.
+        status = query_status(session, vehicle)
+        assert [(s.name, s.restarts, s.state) for s in status.services] == [
+            ("recorder", 0, "running")
+        ]
+    finally:
+        session.close()
+        stop_supervisor(first)
+    assert first.returncode == 0
+
+
+CRASHER = """
+[[services]]
+name = "crasher"
+command = ["{python}", "-c", "import sys, time; time.sleep(0.1); sys.exit(3)"]
+ready = "none"
+"""
+
+
+def test_a_crashing_service_backs_off_and_is_rate_limited(tmp_path, hub_endpoint, wait_until):
+    vehicle = "sup5"
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        CRASHER,
+        backoff_initial_s=0.2,
+        max_starts=4,
+        start_window_s=120.0,
+    )
+    supervisor = start_supervisor(profile)
+    log = tmp_path / "logs" / "crasher.log"
+    try:
+        assert wait_until(
+            lambda: log.is_file() and log.read_text().count("--- start") >= 4, timeout_s=30.0
+        )
+        time.sleep(2.0)  # a fifth start would come within 1.6 s of backoff
+    finally:
+        text = stop_supervisor(supervisor)
+    assert log.read_text().count("--- start") == 4
+    delays = [float(d) for d in re.findall(r"exited with code 3; restart in ([\d.]+) s", text)]
+    assert delays[:4] == [0.0, 0.2, 0.4, 0.8]
+    assert "crasher: 4 starts within 120 s (max_starts)" in text
