@@ -33,6 +33,7 @@ class AnchorKind(enum.Enum):
 class CorridorRole(enum.Enum):
     PRIMARY = "primary"
     FALLBACK = "fallback"
+    REPAIR = "repair"  # found by the monitor's route repair (manta.monitor)
 
 
 @dataclass(frozen=True)

@@ -137,6 +137,16 @@ class PassagePlanner:
         self._cache_map = new_map
         return self._cache
 
+    def adopt(self, clearance: ReducedClearance, map_) -> None:
+        """Make ``clearance`` (phi_base of ``map_``, e.g. updated incrementally by the monitor
+        over several map versions) the cached one, so the next ``plan`` on ``map_`` reuses it."""
+        if clearance.map_version != map_.version or clearance.map_bounds != map_.bounds:
+            raise ValueError(
+                f"clearance: map version {clearance.map_version} does not belong to map_ "
+                f"version {map_.version}"
+            )
+        self._cache, self._cache_map = clearance, map_
+
     def plan(
         self, field_, start, target, rng: np.random.Generator | None = None, affected=None
     ) -> PassageResult | PassageFailure:

@@ -239,12 +239,78 @@ class Planner:
             return fail(
                 "passage", FailureReason.PASSAGE, f"{passage.status.value}: {passage.reason}"
             )
+        return self._refine_family(
+            map_, start, start_arm, p_g, approach, passage.corridors, passage, timings, t_total
+        )
+
+    @property
+    def certifier(self) -> TrajectoryCertifier | None:
+        """The certifier of the map last planned on (or given to ``use_field``)."""
+        return self._certifier
+
+    def use_field(self, map_, field_) -> None:
+        """Plan on ``map_`` with ``field_`` (its distance field, e.g. updated incrementally
+        by the monitor) instead of building one: the certifier follows the map."""
+        if field_.map is not map_ and field_.map != map_:
+            raise ValueError(
+                f"field: built for map version {field_.map.version}, map_ is {map_.version}"
+            )
+        if self._map is map_ and self._field is field_:
+            return
+        ref = self.params.refinement
+        self._field = field_
+        self._certifier = TrajectoryCertifier(
+            self.uvms, map_, field_, ref.delta_cert, ref.check_step, ref.contact_links
+        )
+        self._map = map_
+
+    def plan_corridors(self, map_, start, target, corridors, passage, start_arm=None):
+        """Layer 2 alone over given corridors (tried in order), e.g. a route repair's:
+        refine, certify, repair the terminal segment, select, exactly as ``plan`` does after
+        Layer 1. ``passage`` is the Layer-1 result whose goal basin ``corridor.terminal``
+        indexes. Returns a Plan or a PlanFailure."""
+        with threadpool_limits(1):
+            start = np.asarray(start, dtype=float)
+            if start.shape != (4,) or not np.all(np.isfinite(start)):
+                raise ValueError(f"start must be 4 finite values (x, y, z, psi), got {start}")
+            if not corridors:
+                raise ValueError("corridors: give at least one corridor")
+            target = np.asarray(target, dtype=float)
+            approach = target[:3, 2] if target.shape == (4, 4) else None
+            p_g = target[:3, 3] if target.shape == (4, 4) else target
+            if start_arm is None:
+                start_arm = self.uvms.transit_posture
+            start_arm = np.asarray(start_arm, dtype=float)
+            if start_arm.shape != (5,) or not np.all(np.isfinite(start_arm)):
+                raise ValueError(f"start_arm must be 5 finite values, got {start_arm}")
+            self._prepare(map_)
+            timings = dict.fromkeys(STAGES, 0.0)
+            return self._refine_family(
+                map_,
+                start,
+                start_arm,
+                p_g,
+                approach,
+                list(corridors),
+                passage,
+                timings,
+                time.perf_counter(),
+            )
+
+    def _refine_family(
+        self, map_, start, start_arm, p_g, approach, corridors, passage, timings, t_total
+    ):
+        def fail(stage, reason, detail, cands=()):
+            timings["total"] = time.perf_counter() - t_total
+            return PlanFailure(stage, reason, detail, timings, tuple(c.summary() for c in cands))
+
+        field_, certifier = self._field, self._certifier
         if approach is None:
-            approach = p_g - passage.primary.states[-1, :3]
+            approach = p_g - corridors[0].states[-1, :3]
         approach = approach / max(np.linalg.norm(approach), 1e-9)
 
         candidates = []
-        for m, corridor in enumerate(passage.corridors):
+        for m, corridor in enumerate(corridors):
             q_term = passage.basin.q_arm[corridor.terminal]
             terminal = passage.basin.terminal_states[corridor.terminal]
             task = _CorridorTask(
@@ -291,7 +357,7 @@ class Planner:
             best.base,
             best.arm,
             q,
-            passage.corridors[best.corridor_index],
+            corridors[best.corridor_index],
             best,
             tuple(candidates),
             timings,

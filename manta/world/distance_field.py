@@ -121,6 +121,7 @@ class DistanceField:
         self.map = map_
         self.grid = grid
         self.config = config
+        self.sigma_from_map = False
         self.d0 = d0
         self.mu = mu
         self.sigma = sigma
@@ -141,12 +142,18 @@ class DistanceField:
         mu: np.ndarray | None = None,
         sigma: np.ndarray | None = None,
     ) -> DistanceField:
-        """Full build over the map bounds. ``mu``/``sigma`` must have ``grid_for(map).shape``."""
+        """Full build over the map bounds. ``mu``/``sigma`` must have ``grid_for(map).shape``;
+        with no ``sigma`` given, sigma is the map's own risk regions (``Map.risk``) sampled
+        at the nodes (None when it has none), and ``update`` keeps it in step with the map."""
         config = config or DistanceFieldConfig()
         grid = Grid.for_bounds(map_.bounds, config.voxel_size)
         mu, sigma = _check_corrections(grid, mu, sigma)
         d0 = np.empty(grid.shape)
         _fill_d0(d0, map_, grid, (slice(None),) * 3, config.truncation)
+        if sigma is None:
+            field = cls(map_, grid, d0, mu, _risk_on_grid(map_, grid), config)
+            field.sigma_from_map = True
+            return field
         return cls(map_, grid, d0, mu, sigma, config)
 
     @staticmethod
@@ -159,8 +166,9 @@ class DistanceField:
         Equal to ``DistanceField.build(new_map, ...)`` at every node. A change of bounds
         falls back to a full build. ``affected`` None means nothing changed geometrically.
         """
+        sigma = None if self.sigma_from_map else self.sigma
         if new_map.bounds != self.map.bounds:
-            return DistanceField.build(new_map, self.config, self.mu, self.sigma)
+            return DistanceField.build(new_map, self.config, self.mu, sigma)
         d0 = self.d0.copy()
         if affected is not None:
             region = self.grid.index_range(
@@ -168,7 +176,45 @@ class DistanceField:
             )
             if region is not None:
                 _fill_d0(d0, new_map, self.grid, region, self.config.truncation)
-        return DistanceField(new_map, self.grid, d0, self.mu, self.sigma, self.config)
+        if self.sigma_from_map:
+            sigma = self.sigma
+            if new_map.risks != self.map.risks:
+                # a risk region's box is part of the affected zone: sample only there
+                region = None if affected is None else self.grid.index_range(affected)
+                if not new_map.risks:
+                    sigma = None
+                elif region is None:
+                    sigma = _risk_on_grid(new_map, self.grid)
+                else:
+                    sigma = np.zeros(self.grid.shape) if sigma is None else sigma.copy()
+                    nodes = np.stack(
+                        np.meshgrid(
+                            *(a[r] for a, r in zip(self.grid.axes(), region, strict=True)),
+                            indexing="ij",
+                        ),
+                        axis=-1,
+                    )
+                    sigma[region] = new_map.risk(nodes.reshape(-1, 3)).reshape(nodes.shape[:3])
+        field = DistanceField(new_map, self.grid, d0, self.mu, sigma, self.config)
+        field.sigma_from_map = self.sigma_from_map
+        return field
+
+    def risk(self, points: np.ndarray) -> np.ndarray:
+        """sigma^eta at (N, 3) points, trilinear between nodes (0 without a sigma grid)."""
+        p = _points(points)
+        if self.sigma is None:
+            return np.zeros(len(p))
+        u = (p - self.grid.origin) * self._inv_h
+        upper = np.asarray(self.grid.shape) - 1
+        cell = np.clip(np.floor(u), 0.0, np.maximum(upper - 1, 0))
+        t = np.clip(u - cell, 0.0, 1.0)
+        i = cell.astype(np.intp)
+        out = np.zeros(len(p))
+        for corner in _CORNERS:
+            w = np.prod(np.where(corner == 1, t, 1.0 - t), axis=1)
+            j = np.minimum(i + corner, upper)
+            out += w * self.sigma[j[:, 0], j[:, 1], j[:, 2]]
+        return out
 
     # ---- lookups ------------------------------------------------------------------------
 
@@ -287,6 +333,13 @@ def _outside_bounds_value(q: np.ndarray, bounds: Aabb) -> tuple[np.ndarray, np.n
     safe = np.where(norm > 0.0, norm, 1.0)
     grad = -np.sign(rel) * pos / safe[:, None]
     return -norm, grad
+
+
+def _risk_on_grid(map_: Map, grid: Grid) -> np.ndarray | None:
+    if not map_.risks:
+        return None
+    nodes = np.stack(np.meshgrid(*grid.axes(), indexing="ij"), axis=-1).reshape(-1, 3)
+    return map_.risk(nodes).reshape(grid.shape)
 
 
 def _conservative(d0, mu, sigma, beta_sigma) -> np.ndarray:

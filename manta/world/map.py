@@ -20,6 +20,17 @@ TOML layout (read with ``Map.load``/``Map.loads``, written with ``Map.dumps``/``
 Cylinders and capsules take ``radius``, ``length`` and optionally ``axis`` (local z) or
 ``rotation``; spheres take ``radius``. Floats are written with ``repr`` so a round trip
 is exact.
+
+Uncertain regions (the map-risk indicator sigma^eta of eqs. conservative_distance_field
+and route_edge_status_update) are boxes with a risk in metres, not obstacles: the
+conservative field subtracts beta_sigma * sigma there, and the monitor treats a route
+through sigma >= sigma_g as unknown rather than validated::
+
+    [[risks]]
+    name = "silt_cloud"
+    lo = [4.0, 0.9, 0.0]
+    hi = [5.2, 3.0, 4.0]
+    sigma = 0.3             # metres, in [0, MAX_RISK_SIGMA]
 """
 
 from __future__ import annotations
@@ -44,33 +55,78 @@ from manta.world.primitives import (
 )
 
 _MIN_BOUNDS_EXTENT = 0.1
+MAX_RISK_SIGMA = 5.0
+"""Largest risk a region may carry [m]: more than any clearance the planner scores."""
+
+
+@dataclass(frozen=True)
+class RiskRegion:
+    """An uncertain box: sigma^eta = ``sigma`` metres inside [lo, hi], 0 outside."""
+
+    name: str
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    sigma: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"risk region: name = {self.name!r} must be a non-empty string")
+        box = Aabb(self.lo, self.hi)  # checks finiteness and hi >= lo, naming the axis
+        object.__setattr__(self, "lo", box.lo)
+        object.__setattr__(self, "hi", box.hi)
+        sigma = self.sigma
+        if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.floating):
+            raise ValueError(f"risk region '{self.name}': sigma = {sigma!r} must be a number")
+        if not (np.isfinite(sigma) and 0.0 <= sigma <= MAX_RISK_SIGMA):
+            raise ValueError(
+                f"risk region '{self.name}': sigma = {sigma} must be in [0, {MAX_RISK_SIGMA}] m"
+            )
+        object.__setattr__(self, "sigma", float(sigma))
+
+    def aabb(self) -> Aabb:
+        return Aabb(self.lo, self.hi)
 
 
 @dataclass(frozen=True)
 class MapUpdate:
-    """Primitives to add and names to remove; removals apply before additions."""
+    """Primitives to add and names to remove, risk regions to add and names to remove;
+    removals apply before additions."""
 
     add: tuple[Primitive, ...] = ()
     remove: tuple[str, ...] = ()
+    add_risks: tuple[RiskRegion, ...] = ()
+    remove_risks: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "add", tuple(self.add))
-        object.__setattr__(self, "remove", tuple(self.remove))
+        for name in ("add", "remove", "add_risks", "remove_risks"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
         for i, p in enumerate(self.add):
             if not isinstance(p, tuple(PRIMITIVE_TYPES.values())):
                 raise ValueError(f"map update: add[{i}] = {p!r} is not a primitive")
         for i, n in enumerate(self.remove):
             if not isinstance(n, str):
                 raise ValueError(f"map update: remove[{i}] = {n!r} must be a primitive name")
+        for i, r in enumerate(self.add_risks):
+            if not isinstance(r, RiskRegion):
+                raise ValueError(f"map update: add_risks[{i}] = {r!r} is not a RiskRegion")
+        for i, n in enumerate(self.remove_risks):
+            if not isinstance(n, str):
+                raise ValueError(f"map update: remove_risks[{i}] = {n!r} must be a region name")
+
+    @property
+    def empty(self) -> bool:
+        return not (self.add or self.remove or self.add_risks or self.remove_risks)
 
 
 @dataclass(frozen=True)
 class Map:
-    """Workspace ``bounds`` (outside = occupied), ``primitives`` with unique names, ``version``."""
+    """Workspace ``bounds`` (outside = occupied), ``primitives`` with unique names, ``version``,
+    and uncertain ``risks`` regions with unique names."""
 
     bounds: Aabb
     primitives: tuple[Primitive, ...] = ()
     version: int = 0
+    risks: tuple[RiskRegion, ...] = ()
     _by_name: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -95,6 +151,23 @@ class Map:
                 raise ValueError(f"map: primitives[{i}].name = '{p.name}' is not unique")
             by_name[p.name] = p
         object.__setattr__(self, "_by_name", by_name)
+        object.__setattr__(self, "risks", tuple(self.risks))
+        risk_names = set()
+        for i, r in enumerate(self.risks):
+            if not isinstance(r, RiskRegion):
+                raise ValueError(f"map: risks[{i}] = {r!r} is not a RiskRegion")
+            if r.name in risk_names:
+                raise ValueError(f"map: risks[{i}].name = '{r.name}' is not unique")
+            risk_names.add(r.name)
+
+    def risk(self, points: np.ndarray) -> np.ndarray:
+        """sigma^eta at (N, 3) points: the largest risk of the regions containing each."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(p))
+        for r in self.risks:
+            inside = np.all((p >= np.asarray(r.lo)) & (p <= np.asarray(r.hi)), axis=1)
+            out[inside] = np.maximum(out[inside], r.sigma)
+        return out
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -137,8 +210,27 @@ class Map:
                     "same update to replace it"
                 )
             kept_names.add(p.name)
+        risks = {r.name: r for r in self.risks}
+        missing = [n for n in update.remove_risks if n not in risks]
+        if missing or len(set(update.remove_risks)) != len(update.remove_risks):
+            raise ValueError(
+                f"map update: remove_risks = {list(update.remove_risks)} names a region twice "
+                f"or one not in map version {self.version} (regions: {sorted(risks)})"
+            )
+        kept_risks = [r for r in self.risks if r.name not in set(update.remove_risks)]
+        for i, r in enumerate(update.add_risks):
+            if r.name in {k.name for k in kept_risks}:
+                raise ValueError(
+                    f"map update: add_risks[{i}].name = '{r.name}' already exists; remove it "
+                    "in the same update to replace it"
+                )
+            kept_risks.append(r)
         changed = [self._by_name[n].aabb() for n in update.remove] + [p.aabb() for p in update.add]
-        new_map = Map(self.bounds, tuple(kept) + tuple(update.add), self.version + 1)
+        changed += [risks[n].aabb() for n in update.remove_risks]
+        changed += [r.aabb() for r in update.add_risks]
+        new_map = Map(
+            self.bounds, tuple(kept) + tuple(update.add), self.version + 1, tuple(kept_risks)
+        )
         return new_map, Aabb.union_all(changed)
 
     # ---- TOML ---------------------------------------------------------------------------
@@ -162,7 +254,7 @@ class Map:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "<dict>") -> Map:
-        allowed = {"version", "bounds", "primitives"}
+        allowed = {"version", "bounds", "primitives", "risks"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"{source}: unknown keys {unknown} (allowed: {sorted(allowed)})")
@@ -176,8 +268,12 @@ class Map:
         if not isinstance(raw, list):
             raise ValueError(f"{source}: primitives must be an array of tables ([[primitives]])")
         prims = [primitive_from_dict(p, f"{source}: primitives[{i}]") for i, p in enumerate(raw)]
+        raw_risks = data.get("risks", [])
+        if not isinstance(raw_risks, list):
+            raise ValueError(f"{source}: risks must be an array of tables ([[risks]])")
+        risks = [risk_from_dict(r, f"{source}: risks[{i}]") for i, r in enumerate(raw_risks)]
         try:
-            return cls(Aabb(lo, hi), tuple(prims), version)
+            return cls(Aabb(lo, hi), tuple(prims), version, tuple(risks))
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from exc
 
@@ -189,10 +285,33 @@ class Map:
             lines += ["", "[[primitives]]"]
             for key, value in primitive_to_dict(p).items():
                 lines.append(f"{key} = {_fmt_value(value)}")
+        for r in self.risks:
+            lines += ["", "[[risks]]", f"name = {_fmt_value(r.name)}"]
+            lines += [f"lo = {_fmt_list(r.lo)}", f"hi = {_fmt_list(r.hi)}"]
+            lines.append(f"sigma = {_fmt_value(r.sigma)}")
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(self.dumps())
+
+
+def risk_from_dict(d: dict, where: str = "risk") -> RiskRegion:
+    """RiskRegion from a plain dict {name, lo, hi, sigma}; errors name the field."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: must be a table, got {type(d).__name__}")
+    allowed = {"name", "lo", "hi", "sigma"}
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown} (allowed: {sorted(allowed)})")
+    name = _require(d, "name", str, where)
+    label = f"{where} (risk '{name}')"
+    lo = _require(d, "lo", list, label)
+    hi = _require(d, "hi", list, label)
+    sigma = _require(d, "sigma", (int, float), label)
+    try:
+        return RiskRegion(name, lo, hi, sigma)
+    except ValueError as exc:
+        raise ValueError(f"{label}: {exc}") from exc
 
 
 def primitive_to_dict(p: Primitive) -> dict:
