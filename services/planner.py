@@ -29,6 +29,17 @@ arm-free; ``--tool-goal x,y,z`` plans the same mission with MANTA instead.
 
 Bad requests (start or target outside the map or inside an obstacle, malformed
 fields) get an error reply naming the problem, and the service keeps serving.
+Every request is bounded before any work (:func:`validate_request`): it must
+set ``start`` and a ``target`` or ``tool_target`` (an empty request is an
+error), a map it carries must be valid (bounds below each other, at most
+``MAX_PRIMITIVES`` primitives within ``MAX_COORDINATE_M``), speed is 0 (the
+default) or in [0.01, 1] m/s, yaws and joints finite and in range, a line plan
+at most ``MAX_LINE_LENGTH_M`` long and ``MAX_PLAN_DURATION_S`` in time. Map
+updates are capped at ``MAX_MAP_BYTES`` and ``MAX_PRIMITIVES``. Each rejection
+is logged once per reason, with a count (services.session.RejectionLog).
+
+Plan ids never repeat, across restarts too: each is the wall clock in
+microseconds at the time it is made, or the previous id + 1 if that is larger.
 """
 
 from __future__ import annotations
@@ -51,6 +62,88 @@ from manta.world.primitives import Aabb
 from services.session import Service, run_service
 
 DEFAULT_MAP = Path(__file__).resolve().parent.parent / "deploy" / "maps" / "tank.toml"
+
+MAX_PRIMITIVES = 10_000
+MAX_MAP_BYTES = 2 * 1024 * 1024
+MAX_COORDINATE_M = 10_000.0
+MAX_NAME_CHARS = 256
+MAX_YAW_RAD = 100.0
+MAX_JOINT_RAD = 2.0 * math.pi
+MAX_LINE_LENGTH_M = 500.0
+MAX_PLAN_DURATION_S = 3600.0
+SPEED_RANGE_M_S = (0.01, 1.0)
+
+
+def _finite_in(label: str, values, bound: float, unit: str) -> None:
+    array = np.asarray(values, dtype=float)
+    if not (np.all(np.isfinite(array)) and np.all(np.abs(array) <= bound)):
+        raise ValueError(
+            f"{label} must be finite and in [-{bound:g}, {bound:g}] {unit} (got {array.tolist()})"
+        )
+
+
+def validate_map_msg(message: msgs.Map, where: str = "map") -> None:
+    """Size and range limits of a map message, before it is converted; ValueError naming them."""
+    count = len(message.primitives)
+    if count > MAX_PRIMITIVES:
+        raise ValueError(
+            f"{where}.primitives holds {count} primitives; the limit is {MAX_PRIMITIVES}"
+        )
+    if len(message.name) > MAX_NAME_CHARS:
+        raise ValueError(f"{where}.name must be at most {MAX_NAME_CHARS} characters")
+    lo, hi = convert.array3(message.bounds_min), convert.array3(message.bounds_max)
+    _finite_in(f"{where}.bounds_min", lo, MAX_COORDINATE_M, "m")
+    _finite_in(f"{where}.bounds_max", hi, MAX_COORDINATE_M, "m")
+    if not np.all(hi > lo):
+        raise ValueError(
+            f"{where}.bounds_min {lo.tolist()} must lie below {where}.bounds_max {hi.tolist()} "
+            "on every axis (m)"
+        )
+    for i, item in enumerate(message.primitives):
+        if len(item.name) > MAX_NAME_CHARS:
+            raise ValueError(
+                f"{where}.primitives[{i}].name must be at most {MAX_NAME_CHARS} characters"
+            )
+        _finite_in(
+            f"{where}.primitives[{i}].center", convert.array3(item.center), MAX_COORDINATE_M, "m"
+        )
+        sizes = [*convert.array3(item.half_extents), item.radius, item.half_length]
+        _finite_in(f"{where}.primitives[{i}] sizes", sizes, MAX_COORDINATE_M, "m")
+
+
+def validate_request(request: msgs.PlanRequest) -> None:
+    """Every field of a plan request in range, before any planning; ValueError naming it."""
+    if not request.HasField("start"):
+        raise ValueError("start must be set (the vehicle's position, world frame, m)")
+    if not (request.HasField("target") or request.HasField("tool_target")):
+        raise ValueError(
+            "a plan request must set target (a base goal) or tool_target (a tool goal); "
+            "it sets neither"
+        )
+    _finite_in("start", convert.array3(request.start), MAX_COORDINATE_M, "m")
+    _finite_in("start_yaw", request.start_yaw, MAX_YAW_RAD, "rad")
+    if request.HasField("target"):
+        _finite_in("target", convert.array3(request.target), MAX_COORDINATE_M, "m")
+        _finite_in("target_yaw", request.target_yaw, MAX_YAW_RAD, "rad")
+    if request.HasField("tool_target"):
+        frame = request.tool_target
+        _finite_in("tool_target.position", convert.array3(frame.position), MAX_COORDINATE_M, "m")
+        q = frame.orientation
+        _finite_in("tool_target.orientation", [q.x, q.y, q.z, q.w], 1e3, "")
+    lo, hi = SPEED_RANGE_M_S
+    speed = request.speed
+    if speed != 0.0 and not (math.isfinite(speed) and lo <= speed <= hi):
+        raise ValueError(f"speed must be 0 (the default) or in [{lo}, {hi}] m/s (got {speed})")
+    joints = request.start_joint_positions
+    if len(joints) not in (0, 5):
+        raise ValueError(
+            f"start_joint_positions must hold 0 or 5 values (q1..q5), got {len(joints)}"
+        )
+    _finite_in("start_joint_positions", list(joints), MAX_JOINT_RAD, "rad")
+    if request.map_version > 2**53:
+        raise ValueError(f"map_version must be in [0, 2^53] (got {request.map_version})")
+    if request.HasField("map"):
+        validate_map_msg(request.map)
 
 
 @dataclass(frozen=True)
@@ -107,8 +200,9 @@ def _check_point(world_map: Map, label: str, point: np.ndarray, clearance: float
 
 def _request_speed(request: msgs.PlanRequest, config: PlannerConfig) -> float:
     speed = request.speed or config.speed_m_s
-    if not (math.isfinite(speed) and 0.0 < speed <= 1.0):
-        raise ValueError(f"speed must be in (0, 1] m/s (got {speed})")
+    lo, hi = SPEED_RANGE_M_S
+    if not (math.isfinite(speed) and lo <= speed <= hi):
+        raise ValueError(f"speed must be 0 (the default) or in [{lo}, {hi}] m/s (got {speed})")
     return speed
 
 
@@ -120,6 +214,19 @@ def straight_line_plan(
     _check_point(world_map, "start", start, config.clearance_m)
     _check_point(world_map, "target", target, config.clearance_m)
     length = float(np.linalg.norm(target - start))
+    speed = _request_speed(request, config)
+    if length > MAX_LINE_LENGTH_M:
+        raise ValueError(
+            f"the straight line from start to target is {length:.1f} m; the limit is "
+            f"{MAX_LINE_LENGTH_M:g} m"
+        )
+    duration = 1.5 * length / min(speed, 0.5) + config.hold_s
+    if duration > MAX_PLAN_DURATION_S:
+        raise ValueError(
+            f"the plan would take {duration:.0f} s at speed {speed} m/s; the limit is "
+            f"{MAX_PLAN_DURATION_S:g} s (raise speed, in [{SPEED_RANGE_M_S[0]}, "
+            f"{SPEED_RANGE_M_S[1]}] m/s)"
+        )
     samples = np.linspace(0.0, 1.0, max(int(np.ceil(length / 0.05)), 2))
     line = start[None, :] + samples[:, None] * (target - start)[None, :]
     for primitive in world_map.primitives:
@@ -128,7 +235,6 @@ def straight_line_plan(
             raise ValueError(
                 f"the straight line from start to target crosses obstacle '{primitive.name}'"
             )
-    speed = _request_speed(request, config)
     reference = from_waypoints(
         [[*start, request.start_yaw], [*target, request.target_yaw]],
         speed=min(speed, 0.5),
@@ -267,6 +373,7 @@ class PlannerService:
         self.config = config
         self.map = world_map
         self.plan_id = 0
+        self.rejected_map_updates = 0
         self._lock = threading.Lock()
         # The MANTA planner keeps per-map caches and is not re-entrant.
         self._plan_lock = threading.Lock()
@@ -282,10 +389,18 @@ class PlannerService:
         self.map_pub = service.publisher(keys.map_current, msgs.Map)
         self.corridor = service.publisher(keys.plan_corridor, msgs.Corridor)
         self.scene = service.publisher(keys.scene_map, msgs.SceneUpdate)
-        service.subscribe(keys.map_update, msgs.MapUpdate, self.on_map_update)
+        service.subscribe(
+            keys.map_update, msgs.MapUpdate, self.on_map_update, max_bytes=MAX_MAP_BYTES
+        )
         if goal is not None or tool_goal is not None:
             service.subscribe(keys.vehicle_state, msgs.VehicleState, self.on_state)
-        service.queryable(keys.plan_request, msgs.PlanRequest, self.on_request, self.error_reply)
+        service.queryable(
+            keys.plan_request,
+            msgs.PlanRequest,
+            self.on_request,
+            self.error_reply,
+            max_bytes=MAX_MAP_BYTES,
+        )
         self._last_scene = 0.0
 
     @property
@@ -300,7 +415,20 @@ class PlannerService:
     def error_reply(self, text: str) -> msgs.PlanReply:
         return msgs.PlanReply(header=self.service.next_header(), ok=False, error=text)
 
+    def next_plan_id(self) -> int:
+        """A plan id no earlier plan had, before or after a restart (see the module doc).
+
+        Call with ``_lock`` held.
+        """
+        self.plan_id = max(self.plan_id + 1, time.time_ns() // 1000)
+        return self.plan_id
+
     def on_map_update(self, _key: str, update: msgs.MapUpdate) -> None:
+        try:
+            validate_map_msg(update.map, "map_update.map")
+        except ValueError:
+            self.rejected_map_updates += 1
+            raise  # the session logs it once per reason and drops it
         world_map = convert.map_from_msg(update.map)
         with self._lock:
             self.map = world_map
@@ -308,12 +436,12 @@ class PlannerService:
         self.publish_scene()
 
     def on_request(self, request: msgs.PlanRequest) -> msgs.PlanReply:
+        validate_request(request)
+        # A map in the request is used, and must be valid (inverted bounds are an error).
+        request_map = convert.map_from_msg(request.map) if request.HasField("map") else None
         with self._lock:
-            world_map = (
-                convert.map_from_msg(request.map) if convert.has_map(request.map) else self.map
-            )
-            self.plan_id += 1
-            plan_id = self.plan_id
+            world_map = request_map if request_map is not None else self.map
+            plan_id = self.next_plan_id()
         if request.HasField("tool_target"):
             answer = self._manta_plan(request, world_map, plan_id)
             if isinstance(answer, msgs.PlanReply):
