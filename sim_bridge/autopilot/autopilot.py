@@ -165,7 +165,7 @@ class Autopilot:
         self.mode_changed = False
         self.armed = False
         self.rc = RcInput(override_time=self.params["RC_OVERRIDE_TIME"])
-        self.joystick = JoystickState(gain=self.params["JS_GAIN_DEFAULT"])
+        self.joystick = JoystickState(gain=P.joystick_gain_at_boot(self.params))
         self.failsafe = Failsafes()
         self.last_pilot_input = 0.0
         self.last_gcs_seen = -math.inf
@@ -477,10 +477,7 @@ class Autopilot:
         elif function == P.BUTTON_MODE_GUIDED:
             self.set_mode(Mode.GUIDED)
         elif function in (P.BUTTON_GAIN_INC, P.BUTTON_GAIN_DEC):
-            steps = max(int(p["JS_GAIN_STEPS"]), 1)
-            step = (p["JS_GAIN_MAX"] - p["JS_GAIN_MIN"]) / max(steps - 1, 1)
-            sign = 1.0 if function == P.BUTTON_GAIN_INC else -1.0
-            js.gain = min(max(js.gain + sign * step, p["JS_GAIN_MIN"]), p["JS_GAIN_MAX"])
+            js.gain = P.joystick_gain_step(p, js.gain, 1 if function == P.BUTTON_GAIN_INC else -1)
             self.send_text(SEVERITY_INFO, f"#Gain: {round(js.gain * 100):2d}%")
         elif function == P.BUTTON_ROLL_PITCH_TOGGLE:
             js.roll_pitch_mode = not js.roll_pitch_mode

@@ -6,15 +6,29 @@ Defaults are ArduSub's (``ArduSub/Parameters.cpp``, ``GCS_MAVLink_Parameters.cpp
 Heavy. Controller gains (``ATC_*``, ``PSC_*``) keep ArduPilot's names; their
 values are tuned for this simulator's plant (see the controllers module).
 
-Semantics at the wire follow ``GCS_Param.cpp``: values travel as float casts,
-an unknown name is ignored, a non-finite value is ignored, integer types are
-rounded. The Python API (:meth:`ParameterStore.set`) is stricter: an unknown
-name or a value outside the allowed range raises ValueError naming both.
+Semantics at the wire follow ArduSub 4.5's ``GCS_MAVLINK::handle_param_set``
+(``GCS_Param.cpp``) and ``AP_Param::set_float`` (:meth:`ParameterStore.set_from_mavlink`):
+
+- values travel as float32: a value beyond the float32 range arrives as +-inf;
+- an unknown name is ignored (no reply), a NaN or infinite value is ignored;
+- a REAL32 parameter stores the float32 value; an integer one adds 0.01 away
+  from zero, truncates, and is constrained to its type's range (INT8 -128..127,
+  ...), so 2.7 -> 2 and 1e9 -> 127 for an INT8;
+- a parameter's @Range is **not** enforced on set: it is metadata for ground
+  stations, and ArduSub stores an out-of-range value as given. The firmware
+  constrains the value where it uses it; for the joystick gains we emulate that
+  use (``ArduSub/joystick.cpp``: :func:`joystick_gain_at_boot`,
+  :func:`joystick_gain_step`), so an out-of-range JS_GAIN_* never scales a stick
+  beyond what ArduSub allows (0.1..1.0).
+
+The Python API (:meth:`ParameterStore.set`) is stricter: an unknown name or a
+value outside the declared range raises ValueError naming both.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -289,11 +303,26 @@ class ParameterStore:
         return self._store(spec, value)
 
     def set_from_mavlink(self, name: str, value: float) -> float | None:
-        """Set as PARAM_SET does: unknown or non-finite -> ignored (None); ints rounded."""
+        """Set as ArduSub's PARAM_SET does; returns the stored value, None if ignored.
+
+        Unknown name, NaN, or a value that is infinite as float32 (|v| > 3.4e38,
+        what the wire would carry) -> ignored. Otherwise stored with
+        ``AP_Param::set_float``'s conversion (see the module docstring), even
+        outside the parameter's @Range, as ArduSub does.
+        """
         spec = self._specs.get(name)
-        if spec is None or not math.isfinite(value):
+        if spec is None:
             return None
-        return self._store(spec, value)
+        value = float32(value)
+        if not math.isfinite(value):
+            return None
+        if spec.param_type in _TYPE_RANGE:
+            low, high = _TYPE_RANGE[spec.param_type]
+            biased = float32(value + (0.01 if value >= 0 else -0.01))
+            value = float(min(max(math.trunc(biased), low), high))
+        self._values[spec.name] = value
+        self.version += 1
+        return value
 
     def _store(self, spec: ParameterSpec, value: float) -> float:
         if spec.param_type in _TYPE_RANGE:
@@ -302,3 +331,56 @@ class ParameterStore:
         self._values[spec.name] = value
         self.version += 1
         return value
+
+
+def float32(value: float) -> float:
+    """``value`` as the nearest float32 (the wire's type); beyond its range -> +-inf."""
+    value = float(value)
+    try:
+        return struct.unpack("<f", struct.pack("<f", value))[0]
+    except OverflowError:
+        return math.copysign(math.inf, value)
+
+
+def _constrain(value: float, low: float, high: float) -> float:
+    """ArduPilot's constrain_float: NaN -> the midpoint, else clamped."""
+    if math.isnan(value):
+        return (low + high) / 2.0
+    return min(max(value, low), high)
+
+
+def joystick_gain_at_boot(params: ParameterStore) -> float:
+    """The pilot gain ``Sub::init_joystick()`` starts with (``ArduSub/joystick.cpp``).
+
+    JS_GAIN_STEPS < 1 is saved as 1. JS_GAIN_DEFAULT is used (constrained to
+    [JS_GAIN_MIN, JS_GAIN_MAX]) when it lies within them (+-0.01) or there is
+    one step; otherwise the step nearest the middle,
+    ``min + (steps // 2 - 1) * (max - min) / (steps - 1)``. The result is
+    always constrained to [0.1, 1.0].
+    """
+    if params["JS_GAIN_STEPS"] < 1:
+        params.set_from_mavlink("JS_GAIN_STEPS", 1)
+    steps = int(params["JS_GAIN_STEPS"])
+    default, low, high = params["JS_GAIN_DEFAULT"], params["JS_GAIN_MIN"], params["JS_GAIN_MAX"]
+    if steps == 1 or (high + 0.01 > default > low - 0.01):
+        gain = _constrain(default, low, high)
+    else:
+        gain = low + (steps // 2 - 1) * (high - low) / (steps - 1)
+    return _constrain(gain, 0.1, 1.0)
+
+
+def joystick_gain_step(params: ParameterStore, gain: float, direction: int) -> float:
+    """The gain after a gain-increase (+1) or -decrease (-1) button (``joystick.cpp``).
+
+    As ArduSub, first saves JS_GAIN_MIN constrained to [0.1, 0.8], JS_GAIN_MAX
+    to [JS_GAIN_MIN, 1.0] and JS_GAIN_STEPS to [1, 10]; then one step of
+    (max - min) / (steps - 1) within [min, max] (one step: the default gain).
+    """
+    params.set_from_mavlink("JS_GAIN_MIN", _constrain(params["JS_GAIN_MIN"], 0.10, 0.80))
+    low = params["JS_GAIN_MIN"]
+    params.set_from_mavlink("JS_GAIN_MAX", _constrain(params["JS_GAIN_MAX"], low, 1.0))
+    params.set_from_mavlink("JS_GAIN_STEPS", _constrain(params["JS_GAIN_STEPS"], 1, 10))
+    high, steps = params["JS_GAIN_MAX"], int(params["JS_GAIN_STEPS"])
+    if steps == 1:
+        return _constrain(params["JS_GAIN_DEFAULT"], low, high)
+    return _constrain(gain + (1 if direction > 0 else -1) * (high - low) / (steps - 1), low, high)

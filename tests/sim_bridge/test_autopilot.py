@@ -246,7 +246,7 @@ def test_parameter_store_rejects_unknown_names_and_out_of_range_values():
         params.set("FS_PILOT_TIMEOUT", 100.0)
     assert params.set_from_mavlink("NOT_A_PARAM", 1.0) is None
     assert params.set_from_mavlink("FS_GCS_ENABLE", float("nan")) is None
-    assert params.set_from_mavlink("FS_GCS_ENABLE", 2.7) == 3.0
+    assert params.set_from_mavlink("FS_GCS_ENABLE", 2.7) == 2.0  # AP_Param: +0.01, truncated
     assert all(len(name) <= 16 for name in params.names)
 
 
