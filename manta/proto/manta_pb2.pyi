@@ -44,7 +44,7 @@ class Header(_message.Message):
     def __init__(self, stamp_ns: _Optional[int] = ..., seq: _Optional[int] = ..., frame_id: _Optional[str] = ..., source: _Optional[str] = ...) -> None: ...
 
 class VehicleState(_message.Message):
-    __slots__ = ("header", "position", "orientation", "linear_velocity", "angular_velocity", "joint_positions", "mode", "armed", "autopilot_time_ms", "position_valid", "joint_velocities", "joints_valid")
+    __slots__ = ("header", "position", "orientation", "linear_velocity", "angular_velocity", "joint_positions", "mode", "armed", "autopilot_time_ms", "position_valid", "joint_velocities", "joints_valid", "estimate_valid", "link_up", "telemetry_age_s", "authority", "failsafe")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     POSITION_FIELD_NUMBER: _ClassVar[int]
     ORIENTATION_FIELD_NUMBER: _ClassVar[int]
@@ -57,6 +57,11 @@ class VehicleState(_message.Message):
     POSITION_VALID_FIELD_NUMBER: _ClassVar[int]
     JOINT_VELOCITIES_FIELD_NUMBER: _ClassVar[int]
     JOINTS_VALID_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATE_VALID_FIELD_NUMBER: _ClassVar[int]
+    LINK_UP_FIELD_NUMBER: _ClassVar[int]
+    TELEMETRY_AGE_S_FIELD_NUMBER: _ClassVar[int]
+    AUTHORITY_FIELD_NUMBER: _ClassVar[int]
+    FAILSAFE_FIELD_NUMBER: _ClassVar[int]
     header: Header
     position: Vector3
     orientation: Quaternion
@@ -69,7 +74,12 @@ class VehicleState(_message.Message):
     position_valid: bool
     joint_velocities: _containers.RepeatedScalarFieldContainer[float]
     joints_valid: bool
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., position: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ..., linear_velocity: _Optional[_Union[Vector3, _Mapping]] = ..., angular_velocity: _Optional[_Union[Vector3, _Mapping]] = ..., joint_positions: _Optional[_Iterable[float]] = ..., mode: _Optional[str] = ..., armed: _Optional[bool] = ..., autopilot_time_ms: _Optional[int] = ..., position_valid: _Optional[bool] = ..., joint_velocities: _Optional[_Iterable[float]] = ..., joints_valid: _Optional[bool] = ...) -> None: ...
+    estimate_valid: bool
+    link_up: bool
+    telemetry_age_s: float
+    authority: str
+    failsafe: str
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., position: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ..., linear_velocity: _Optional[_Union[Vector3, _Mapping]] = ..., angular_velocity: _Optional[_Union[Vector3, _Mapping]] = ..., joint_positions: _Optional[_Iterable[float]] = ..., mode: _Optional[str] = ..., armed: _Optional[bool] = ..., autopilot_time_ms: _Optional[int] = ..., position_valid: _Optional[bool] = ..., joint_velocities: _Optional[_Iterable[float]] = ..., joints_valid: _Optional[bool] = ..., estimate_valid: _Optional[bool] = ..., link_up: _Optional[bool] = ..., telemetry_age_s: _Optional[float] = ..., authority: _Optional[str] = ..., failsafe: _Optional[str] = ...) -> None: ...
 
 class ControlCommand(_message.Message):
     __slots__ = ("header", "channels", "mode", "state_stamp_ns", "reference_index", "position_error", "yaw_error", "law", "holding")
