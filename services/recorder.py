@@ -6,13 +6,19 @@
 
 Samples are queued by the Zenoh callback (never dropped while alive) and
 written from the service loop; the file is flushed into a complete chunk every
-``flush_period_s``, so a SIGKILLed recorder leaves a file that reads back up to
-its last flush. A sample whose encoding names no MANTA type, or whose bytes do
-not parse, is logged and dropped.
+``flush_period_s`` (0.1 s), so a SIGKILLed recorder loses at most about that
+much. Such a file has no summary or footer, so the indexed reader refuses it:
+the next recorder start repairs every unindexed recording in its folder
+(:func:`repair_recording`: read record by record, rewrite with its index, the
+original kept as ``<name>.mcap.bak``), and so does ``manta view``. A recording
+being written is locked (``flock``), so a repair never touches a live file.
+A sample whose encoding names no MANTA type, or whose bytes do not parse, is
+logged and dropped.
 """
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import os
 import queue
@@ -20,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.records import Channel, Footer, Schema
+from mcap.records import Attachment, Channel, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -38,7 +44,7 @@ class RecorderConfig:
     """
 
     out: str = "recordings"
-    flush_period_s: float = 0.5
+    flush_period_s: float = 0.1
     chunk_size: int = 512 * 1024
     key: str = RECORD_KEY
 
@@ -49,10 +55,144 @@ class RecorderConfig:
             raise ValueError(f"chunk_size must be in [1 KiB, 64 MiB] (got {self.chunk_size})")
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_indexed(path: str | Path) -> bool:
+    """Whether a recording ends with its footer and magic (a clean finish), cheaply."""
+    with open(path, "rb") as stream:
+        stream.seek(0, os.SEEK_END)
+        size = stream.tell()
+        if size < 2 * len(MCAP_MAGIC):
+            return False
+        stream.seek(size - len(MCAP_MAGIC))
+        return stream.read() == MCAP_MAGIC
+
+
+def _locked_by_a_writer(path: Path) -> bool:
+    """Whether a live recorder holds the file's lock (it is being written)."""
+    with open(path, "rb") as stream:
+        try:
+            fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(stream.fileno(), fcntl.LOCK_UN)
+    return False
+
+
+@dataclass(frozen=True)
+class Repair:
+    path: Path
+    backup: Path
+    messages: int
+    last_log_time: int  # ns, 0 if no message survived
+
+
+def repair_recording(path: str | Path) -> Repair | None:
+    """Rewrite an unindexed recording (a killed recorder's) as a valid, indexed MCAP.
+
+    Reads it with the non-seeking reader up to its last whole record, writes
+    schemas, channels, messages, metadata and attachments with a full index to
+    a temporary file, then keeps the original as ``<path>.bak`` (a hard link)
+    and atomically replaces ``path``: at every moment ``path`` is either the
+    old or the new file. Returns None when there is nothing to do (already
+    indexed, or locked by the recorder writing it).
+    """
+    path = Path(path)
+    if is_indexed(path) or _locked_by_a_writer(path):
+        return None
+    tmp = path.with_name(path.name + ".repairing")
+    backup = path.with_name(path.name + ".bak")
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    messages = 0
+    last_log_time = 0
+    with open(path, "rb") as source, open(tmp, "wb") as target:
+        writer = Writer(target, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="manta-recorder (repaired)")
+        try:
+            for record in StreamReader(source, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schema_ids[record.id] = writer.register_schema(
+                        name=record.name, encoding=record.encoding, data=record.data
+                    )
+                elif isinstance(record, Channel):
+                    channel_ids[record.id] = writer.register_channel(
+                        topic=record.topic,
+                        message_encoding=record.message_encoding,
+                        schema_id=schema_ids.get(record.schema_id, 0),
+                        metadata=dict(record.metadata),
+                    )
+                elif isinstance(record, McapMessage) and record.channel_id in channel_ids:
+                    writer.add_message(
+                        channel_id=channel_ids[record.channel_id],
+                        log_time=record.log_time,
+                        data=record.data,
+                        publish_time=record.publish_time,
+                        sequence=record.sequence,
+                    )
+                    messages += 1
+                    last_log_time = max(last_log_time, record.log_time)
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(
+                        record.create_time,
+                        record.log_time,
+                        record.name,
+                        record.media_type,
+                        record.data,
+                    )
+        except Exception:  # noqa: BLE001 - the torn last record of a killed file ends it
+            pass
+        writer.add_metadata(
+            "manta.repair",
+            {
+                "source": path.name,
+                "messages": str(messages),
+                "repaired_unix_ns": str(time.time_ns()),
+            },
+        )
+        writer.finish()
+        target.flush()
+        os.fsync(target.fileno())
+    backup.unlink(missing_ok=True)
+    os.link(path, backup)
+    os.replace(tmp, path)
+    return Repair(path=path, backup=backup, messages=messages, last_log_time=last_log_time)
+
+
+def repair_folder(folder: str | Path, log=None) -> list[Repair]:
+    """Repair every unindexed ``*.mcap`` in a folder (see :func:`repair_recording`)."""
+    repairs = []
+    for candidate in sorted(Path(folder).glob("*.mcap")):
+        try:
+            repair = repair_recording(candidate)
+        except OSError as exc:
+            if log:
+                log(logging.WARNING, f"could not repair {candidate}: {exc}")
+            continue
+        if repair is not None:
+            repairs.append(repair)
+            if log:
+                log(
+                    logging.WARNING,
+                    f"repaired unindexed {candidate} ({repair.messages} messages); "
+                    f"original kept as {repair.backup.name}",
+                )
+    return repairs
+
+
 def recording_path(out: str, vehicle: str) -> Path:
     path = Path(out)
     if path.suffix == ".mcap":
         path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists() and not is_indexed(path) and not _locked_by_a_writer(path):
+            # A killed recorder's file at a fixed path: keep it (repaired) beside the new one.
+            index = 1
+            while (aside := path.with_name(f"{path.stem}-killed-{index}.mcap")).exists():
+                index += 1
+            os.replace(path, aside)
         return path
     path.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -79,9 +219,12 @@ class Recorder:
         self.service = service
         self.config = config
         self.path = recording_path(config.out, service.keys.vehicle)
+        self.repairs = repair_folder(self.path.parent, service.log)
         self.stats = RecorderStats()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+        # Held while the file is written (released by the kernel if killed): no repair touches it.
+        fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._writer = Writer(
             self._file, chunk_size=config.chunk_size, compression=CompressionType.ZSTD
         )

@@ -20,7 +20,8 @@ What it draws (entity paths):
 
 Time is the ``time`` timeline: seconds of recorder log time since the first
 message. ``rerun RECORDING.mcap`` alone shows the Foxglove types (poses,
-transforms, logs) without this.
+transforms, logs) without this. A recording a killed recorder left without
+its index is first repaired in place (``services.recorder.repair_recording``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,15 @@ def run(args) -> int:
     path = Path(args.recording)
     if not path.is_file():
         raise FileNotFoundError(f"recording {str(path)!r} does not exist")
+    from services.recorder import repair_recording
+
+    # A killed recorder's file has no index: rewrite it with one (original kept as .bak).
+    repair = repair_recording(path)
+    if repair is not None:
+        print(
+            f"manta view: repaired unindexed {path} ({repair.messages} messages); "
+            f"original kept as {repair.backup}"
+        )
     rec = rr.RecordingStream(f"manta_view_{path.stem}")
     blueprint = build_blueprint()
     if args.save:
