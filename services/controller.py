@@ -9,6 +9,7 @@
 | ``vehicle/state`` | manta.VehicleState | publishes at 50 Hz, world z-up |
 | ``vehicle/cmd`` | manta.ControlCommand | publishes what it sent, at 50 Hz |
 | ``vehicle/pose``, ``vehicle/tf`` | foxglove.PoseInFrame, FrameTransform | publishes for viewers |
+| ``claim/controller/<zid>`` | liveliness | declares: the one controller of this vehicle |
 
 It sends what ArduSub accepts: MANUAL_CONTROL (as a joystick GCS does; or
 RC_CHANNELS_OVERRIDE) in MANUAL/STABILIZE, SET_POSITION_TARGET_LOCAL_NED in
@@ -24,6 +25,18 @@ protocol (``services.reach_arm``), as on a real vehicle, and ``vehicle/state``
 carries the arm's joint positions and velocities (``joints_valid`` when every
 joint reported within 0.5 s); with ``--command-arm`` it also sends the tracked
 plan's joint positions (a MANTA plan carries them) as Reach POSITION setpoints.
+
+Safety (issue 17): it arms only on an explicit request (``--arm`` at start, ARM on
+``vehicle/request``), once; after any disarm (failsafe, operator, another GCS, a
+link cut) it stays disarmed until the next request (:class:`ArmingAuthority`).
+Nothing but neutral sticks goes out, and no arm, until the autopilot's estimate
+is valid (EKF_STATUS_REPORT, SYS_STATUS health, LOCAL_POSITION_NED:
+:meth:`Telemetry.readiness`). Every COMMAND_ACK and STATUSTEXT is read and
+logged; the arm state is the HEARTBEAT's. The MAVLink link runs on its own
+thread (``services.mavlink_link``), so a cut never stops the loop, the service
+heartbeat or ``vehicle/state`` (then marked ``link_up`` false, with its
+``telemetry_age_s``). It refuses to start (exit 1) when another controller
+holds the vehicle's claim.
 
 If telemetry stops it sends neutral sticks (hold); if it dies, pilot input
 stops and the autopilot's failsafe takes over. A new plan is joined at its
@@ -51,6 +64,7 @@ from manta.control.references import Reference, body_velocities
 from manta.control.vehicle import Observation
 from manta.model import frames
 from services import policy_law
+from services.mavlink_link import CommandTracker, MavlinkLink, result_name
 from services.reach_arm import ReachArmConfig, ReachArmLink, parse_address
 from services.session import Service, run_service
 
@@ -84,6 +98,34 @@ CHANNEL_ORDER = ("forward", "lateral", "throttle", "yaw", "roll", "pitch")
 PILOT_INPUTS = ("manual_control", "rc_override")
 # Messages the loop needs, and the rate it asks for them (SET_MESSAGE_INTERVAL).
 TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")
+# What a valid estimate needs (EKF_STATUS_REPORT flags as ArduSub reports them once its
+# EKF has attitude and heading, velocity and a position; SITL: 0x33f with a position
+# source, 0xa7 "constant position mode" without one, 0 before the yaw alignment).
+_MAV = mavutil.mavlink
+EKF_REQUIRED = (
+    (_MAV.EKF_ATTITUDE, "attitude/heading"),
+    (_MAV.EKF_VELOCITY_HORIZ, "horizontal velocity"),
+    (_MAV.EKF_VELOCITY_VERT, "vertical velocity"),
+    (_MAV.EKF_POS_HORIZ_REL, "horizontal position"),
+    (_MAV.EKF_POS_VERT_ABS, "vertical position"),
+)
+# SYS_STATUS sensors that must be healthy when present and enabled.
+HEALTH_REQUIRED = (
+    (_MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO, "gyro"),
+    (_MAV.MAV_SYS_STATUS_SENSOR_3D_ACCEL, "accelerometer"),
+    (_MAV.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, "depth sensor"),
+    (_MAV.MAV_SYS_STATUS_AHRS, "AHRS"),
+)
+# Telemetry older than this does not count (s): heartbeats come at 1 Hz, EKF_STATUS_REPORT
+# and SYS_STATUS at 2-3 Hz, LOCAL_POSITION_NED at the asked rate.
+HEARTBEAT_FRESH_S = 3.0
+STATUS_FRESH_S = 5.0
+POSITION_FRESH_S = 1.0
+# Arm retries after a refusal or an unconfirmed arm (s), then the last value.
+ARM_BACKOFF_S = (1.0, 2.0, 4.0, 8.0)
+ACK_TIMEOUT_S = 3.0
+# An ARM request is answered within this (s); it stands when not done by then.
+ARM_REPLY_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -97,8 +139,9 @@ class ControllerConfig:
     boot gain 0.5, the scale the PD law's full_scale assumes.
     telemetry_timeout_s: hold when telemetry is older. telemetry_rate_hz: rate
     asked for ATTITUDE and LOCAL_POSITION_NED (the loop runs on ATTITUDE).
-    arm_mode: when set ("STABILIZE", "MANUAL", ...), set this mode and arm once
-    telemetry arrives (the simulator profile's unattended start). reach: the
+    arm_mode: when set ("STABILIZE", "MANUAL", ...), one arm request at start: set this
+    mode and arm once the autopilot's estimate is valid (the simulator profile's
+    unattended start). After any disarm it stays disarmed until an explicit ARM. reach: the
     Alpha 5's UDP HOST:PORT to read joints from ("" = no arm link). command_arm:
     also send the tracked plan's joint positions to the arm (plans that carry them).
     realtime_priority: SCHED_FIFO priority (1-99) of the MAVLink reader thread, which
@@ -119,6 +162,8 @@ class ControllerConfig:
     policy: str = ""
     # MAVLink2 signing key file (sim_bridge.signing's formats); "" = unsigned link.
     mavlink_key: str = ""
+    # Nothing heard from the autopilot for this long = the link is down (reconnect).
+    link_silence_s: float = 2.0
 
     def __post_init__(self) -> None:
         if self.reach:
@@ -143,6 +188,8 @@ class ControllerConfig:
             raise ValueError(
                 f"telemetry_rate_hz must be in [1, 400] Hz (got {self.telemetry_rate_hz})"
             )
+        if not 0.5 <= self.link_silence_s <= 60.0:
+            raise ValueError(f"link_silence_s must be in [0.5, 60] s (got {self.link_silence_s})")
         if self.arm_mode and self.arm_mode not in SUB_MODES:
             raise ValueError(f"arm_mode must be one of {sorted(SUB_MODES)} (got {self.arm_mode!r})")
 
@@ -266,6 +313,18 @@ class Telemetry:
         self.received_at = 0.0
         self.received_ns = 0
         self.heartbeat_at = 0.0
+        self.local_at = 0.0
+        self.ekf_flags = 0
+        self.ekf_at = 0.0
+        self.sensors = (0, 0, 0)  # SYS_STATUS present, enabled, health
+        self.sys_status_at = 0.0
+
+    def forget(self) -> None:
+        """The link went down: nothing heard before counts (arm state, estimate, position)."""
+        with self.lock:
+            self.armed = False
+            self.heartbeat_at = self.local_at = self.ekf_at = self.sys_status_at = 0.0
+            self.position_valid = False
 
     def update(self, message) -> None:
         kind = message.get_type()
@@ -273,9 +332,22 @@ class Telemetry:
             if kind == "HEARTBEAT":
                 if message.type == mavutil.mavlink.MAV_TYPE_GCS:
                     return
+                if message.autopilot == mavutil.mavlink.MAV_AUTOPILOT_INVALID:
+                    return  # an onboard component or another GCS, not the autopilot
                 self.mode = MODE_NAMES.get(message.custom_mode, str(message.custom_mode))
+                # The arm state is what the autopilot says, never what was asked of it.
                 self.armed = bool(message.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 self.heartbeat_at = time.monotonic()
+            elif kind == "EKF_STATUS_REPORT":
+                self.ekf_flags = int(message.flags)
+                self.ekf_at = time.monotonic()
+            elif kind == "SYS_STATUS":
+                self.sensors = (
+                    int(message.onboard_control_sensors_present),
+                    int(message.onboard_control_sensors_enabled),
+                    int(message.onboard_control_sensors_health),
+                )
+                self.sys_status_at = time.monotonic()
             elif kind == "ATTITUDE":
                 self.received_ns = time.monotonic_ns()
                 self.received_at = self.received_ns * 1e-9
@@ -298,6 +370,44 @@ class Telemetry:
                     message.vz,
                 )
                 self.position_valid = True
+                self.local_at = time.monotonic()
+
+    def readiness(self, now: float | None = None) -> str:
+        """Why the autopilot's estimate is not valid yet ("" once it is).
+
+        Valid = a fresh HEARTBEAT; EKF_STATUS_REPORT with attitude/heading, velocities
+        and positions valid, not uninitialised nor in constant-position mode; SYS_STATUS
+        with gyro, accelerometer, depth sensor and AHRS healthy (those present and
+        enabled); LOCAL_POSITION_NED and ATTITUDE arriving.
+        """
+        now = time.monotonic() if now is None else now
+        with self.lock:
+            heartbeat_at, ekf_at, flags = self.heartbeat_at, self.ekf_at, self.ekf_flags
+            (present, enabled, health), sys_at = self.sensors, self.sys_status_at
+            local_at, attitude_at = self.local_at, self.received_at
+        if heartbeat_at == 0.0 or now - heartbeat_at > HEARTBEAT_FRESH_S:
+            return "no autopilot HEARTBEAT"
+        if ekf_at == 0.0 or now - ekf_at > STATUS_FRESH_S:
+            return "no EKF_STATUS_REPORT"
+        if flags & mavutil.mavlink.EKF_UNINITIALIZED:
+            return "EKF not initialised"
+        missing = [name for bit, name in EKF_REQUIRED if not flags & bit]
+        if missing:
+            return "EKF has no valid " + ", ".join(missing)
+        if flags & mavutil.mavlink.EKF_CONST_POS_MODE:
+            return "EKF in constant-position mode (no position source)"
+        if sys_at == 0.0 or now - sys_at > STATUS_FRESH_S:
+            return "no SYS_STATUS"
+        unhealthy = [
+            n for bit, n in HEALTH_REQUIRED if present & enabled & bit and not health & bit
+        ]
+        if unhealthy:
+            return "SYS_STATUS unhealthy: " + ", ".join(unhealthy)
+        if local_at == 0.0 or now - local_at > POSITION_FRESH_S:
+            return "no LOCAL_POSITION_NED"
+        if attitude_at == 0.0 or now - attitude_at > POSITION_FRESH_S:
+            return "no ATTITUDE"
+        return ""
 
     def sample(self) -> TelemetrySample:
         """The latest telemetry in the world frame (z up) and body FLU, with its age (s).
@@ -307,9 +417,12 @@ class Telemetry:
         """
         with self.lock:
             attitude, local = self.attitude_ned, self.local_ned
-            mode, armed, boot_ms = self.mode, self.armed, self.time_boot_ms
-            valid, received_ns = self.position_valid, self.received_ns
-            age = time.monotonic() - self.received_at
+            now = time.monotonic()
+            mode, boot_ms = self.mode, self.time_boot_ms
+            armed = self.armed and now - self.heartbeat_at <= HEARTBEAT_FRESH_S
+            valid = self.position_valid and now - self.local_at <= POSITION_FRESH_S
+            received_ns = self.received_ns
+            age = now - self.received_at
         position_velocity = frames.ned_to_world(np.reshape(local, (2, 3)))
         rates = frames.frd_to_flu(attitude[3:])
         rpy = frames.euler_ned_frd_to_world_flu(attitude[:3])
@@ -333,26 +446,240 @@ class Telemetry:
         return sample.message(), sample.observation, sample.age
 
 
+class ArmingAuthority:
+    """When the controller may arm: once per explicit request, never again on its own.
+
+    A request (``--arm`` at start, ARM on ``vehicle/request``) is carried out once the
+    estimate is valid and the link is up: the mode first (DO_SET_MODE), then the arm
+    (COMPONENT_ARM_DISARM), each checked by its COMMAND_ACK and then the HEARTBEAT. A
+    refusal is reported with the autopilot's reasons and retried after
+    ``ARM_BACKOFF_S``. Once the HEARTBEAT says armed, the request is spent: any disarm
+    after it (pilot-input or GCS failsafe, an operator DISARM, another GCS, a link cut)
+    leaves the vehicle disarmed until the next request. While disarmed the loop sends
+    only neutral sticks, so the arm never meets a non-neutral command.
+
+    ``poll`` runs on the service's loop; ``state`` and ``detail`` are what
+    ``vehicle/state`` publishes (``authority`` and ``failsafe``).
+    """
+
+    def __init__(self, log, tracker: CommandTracker, send_command, mode: str = "") -> None:
+        self._log = log
+        self.tracker = tracker
+        self._send_command = send_command  # (command id, *params) -> bool
+        self.mode = mode
+        self.lock = threading.Lock()
+        self.wanted = False
+        self.state = "idle"
+        self.detail = ""
+        self.failsafe = ""
+        self.pending: tuple[str, int, float] | None = None  # (what, command, sent at)
+        self.accepted_at = 0.0
+        self.next_try = 0.0
+        self.failures = 0
+        self.was_armed = False
+        self.armed_at = 0.0
+        self.disarm_requested_at = -math.inf
+        self.refused_count = 0
+
+    def request_arm(self, mode: str | None = None) -> None:
+        with self.lock:
+            if mode:
+                self.mode = mode
+            self.wanted = True
+            self.failures = 0
+            self.next_try = 0.0
+            self.pending = None
+            self.state, self.detail = "arming", "requested"
+
+    def request_disarm(self) -> None:
+        with self.lock:
+            self.wanted = False
+            self.pending = None
+            self.disarm_requested_at = time.monotonic()
+
+    def _set(self, state: str, detail: str) -> None:
+        self.state, self.detail = state, detail
+
+    def _refused(self, now: float, reason: str) -> None:
+        self.failures += 1
+        self.refused_count += 1
+        delay = ARM_BACKOFF_S[min(self.failures, len(ARM_BACKOFF_S)) - 1]
+        self.next_try = now + delay
+        self.pending = None
+        self._set("refused", reason)
+        self._log(
+            logging.WARNING,
+            f"arm refused: {reason}; retrying in {delay:.0f} s (attempt {self.failures})",
+        )
+
+    def poll(self, armed: bool, mode: str, link_up: bool, not_ready: str) -> None:
+        now = time.monotonic()
+        with self.lock:
+            self._observe(now, armed, link_up)
+            if not self.wanted or armed:
+                return
+            if not link_up:
+                self._set("waiting", "MAVLink link down")
+                return
+            if not_ready:
+                self._set("waiting", f"estimate not valid: {not_ready}")
+                self.pending = None
+                return
+            if self.pending is not None and not self._check_pending(now, mode):
+                return
+            if now < self.next_try:
+                return
+            if self.mode and mode != self.mode:
+                sent = self._send_command(
+                    _MAV.MAV_CMD_DO_SET_MODE,
+                    _MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    SUB_MODES[self.mode],
+                )
+                what, command = f"mode {self.mode}", _MAV.MAV_CMD_DO_SET_MODE
+            else:
+                sent = self._send_command(_MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                what, command = "arm", _MAV.MAV_CMD_COMPONENT_ARM_DISARM
+            if sent:
+                self.pending = (what, command, now)
+                self.accepted_at = 0.0
+                self._set("arming", f"{what} sent")
+                self._log(logging.INFO, f"asking the autopilot: {what} (sticks neutral)")
+
+    def _check_pending(self, now: float, mode: str) -> bool:
+        """True when the pending command is settled (a next one may go)."""
+        what, command, sent_at = self.pending
+        result = self.tracker.ack_since(command, sent_at)
+        if result is None:
+            if now - sent_at > ACK_TIMEOUT_S:
+                self._refused(now, f"{what}: no COMMAND_ACK within {ACK_TIMEOUT_S:.0f} s")
+            return False
+        if result != _MAV.MAV_RESULT_ACCEPTED:
+            if now - sent_at < 0.3:
+                return False  # its STATUSTEXT reasons come right behind the ACK
+            reasons = "; ".join(dict.fromkeys(self.tracker.refusals_since(sent_at)))
+            self._refused(
+                now, f"{what} {result_name(result)}" + (f": {reasons}" if reasons else "")
+            )
+            return False
+        if self.accepted_at == 0.0:
+            self.accepted_at = now
+        if command == _MAV.MAV_CMD_DO_SET_MODE:
+            if mode == self.mode:
+                self.pending = None
+                return True
+        if now - self.accepted_at > ACK_TIMEOUT_S:
+            self._refused(now, f"{what} ACCEPTED but the HEARTBEAT does not show it")
+        return False
+
+    def _observe(self, now: float, armed: bool, link_up: bool) -> None:
+        if armed and not self.was_armed:
+            self.armed_at = now
+            self.failsafe = ""
+            if self.wanted:
+                self._log(logging.INFO, "armed (the autopilot's HEARTBEAT says so)")
+                self._set("armed", "")
+            else:
+                self._log(logging.WARNING, "armed by someone else (not this controller)")
+                self._set("armed", "armed by another GCS")
+            self.wanted = False
+            self.pending = None
+            self.failures = 0
+        elif self.was_armed and not armed:
+            reason = self.tracker.failsafe_since(self.armed_at)
+            if not reason:
+                if self.disarm_requested_at >= self.armed_at:
+                    reason = "operator DISARM request"
+                elif not link_up:
+                    reason = "MAVLink link lost"
+                else:
+                    reason = "disarmed by the autopilot or another GCS"
+            self.failsafe = reason
+            self.wanted = False
+            self.pending = None
+            self._set("disarmed", reason)
+            self._log(
+                logging.WARNING,
+                f"vehicle disarmed ({reason}); it stays disarmed until an explicit arm request",
+            )
+        self.was_armed = armed
+
+
+class ClaimRefused(RuntimeError):
+    """Another controller owns the vehicle."""
+
+
+def claim_key(vehicle: str, zid: str = "*") -> str:
+    """The controller's exclusive claim on a vehicle (a liveliness token per holder)."""
+    return f"manta/{vehicle}/claim/controller/{zid}"
+
+
+def take_claim(service: Service, settle_s: float = 0.3, timeout_s: float = 1.0):
+    """Declare this controller the vehicle's only one; ClaimRefused naming the holder.
+
+    Checked before declaring, and again once declared (two starting at once: the
+    lower Zenoh id keeps it, the other refuses).
+    """
+    vehicle = service.keys.vehicle
+    liveliness = service.session.liveliness()
+
+    def holders() -> list[str]:
+        replies = liveliness.get(claim_key(vehicle), timeout=timeout_s)
+        return sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None)
+
+    held = holders()
+    if held:
+        raise ClaimRefused(
+            f"vehicle {vehicle!r} already has a controller (claim {claim_key(vehicle)} held "
+            f"by zid {', '.join(held)}); refusing to drive it. Stop that controller first."
+        )
+    zid = str(service.session.zid())
+    token = liveliness.declare_token(claim_key(vehicle, zid))
+    time.sleep(settle_s)
+    others = [other for other in holders() if other != zid]
+    if any(other < zid for other in others):
+        token.undeclare()
+        raise ClaimRefused(
+            f"vehicle {vehicle!r} was claimed at the same time by controller zid "
+            f"{', '.join(others)}; it keeps it, this one refuses to drive"
+        )
+    return token
+
+
 class Controller:
-    def __init__(self, service: Service, config: ControllerConfig, link=None) -> None:
+    def __init__(self, service: Service, config: ControllerConfig) -> None:
         self.service = service
         self.config = config
-        self.link = link or mavutil.mavlink_connection(
-            config.mavlink,
-            source_system=config.source_system,
-            source_component=mavutil.mavlink.MAV_COMP_ID_MISSIONPLANNER,
-            autoreconnect=True,
-        )
+        # One owner per vehicle, checked before anything is sent to the autopilot.
+        self.claim = take_claim(service)
+        configure = None
         if config.mavlink_key:
             from sim_bridge.signing import enable_client_signing, load_key_file
 
-            enable_client_signing(
-                self.link,
-                load_key_file(config.mavlink_key),
-                logger=lambda text: service.log(logging.WARNING, text),
-            )
+            key = load_key_file(config.mavlink_key)
+
+            def configure(connection) -> None:  # each new connection is signed
+                enable_client_signing(
+                    connection, key, logger=lambda text: service.log(logging.WARNING, text)
+                )
+
         self.telemetry = Telemetry()
-        self.send_lock = threading.Lock()
+        self.tracker = CommandTracker(service.log)
+        self.authority = ArmingAuthority(
+            service.log, self.tracker, self._send_command, mode=config.arm_mode
+        )
+        if config.arm_mode:
+            self.authority.request_arm()  # --arm: one explicit request, at start
+        self.link = MavlinkLink(
+            config.mavlink,
+            self._on_message,
+            service.log,
+            service.stop_event,
+            source_system=config.source_system,
+            silence_s=config.link_silence_s,
+            configure=configure,
+            on_thread_start=self._on_link_thread_start,
+            on_down=self._on_link_down,
+        )
         # step() runs on the reader thread per ATTITUDE, and from the watchdog when it stops.
         self._step_lock = threading.Lock()
         self.arm: ReachArmLink | None = None
@@ -376,9 +703,10 @@ class Controller:
         self.plan_joints: np.ndarray | None = None
         self._hold_reference: Reference | None = None
         self._last_gcs_heartbeat = 0.0
-        self._last_arm_try = 0.0
         self._intervals_requested = False
         self._last_state_ns = 0
+        self._last_stale_publish = 0.0
+        self._stepped_armed = False
         keys = service.keys
         self.state_pub = service.publisher(keys.vehicle_state, msgs.VehicleState)
         self.cmd_pub = service.publisher(keys.vehicle_cmd, msgs.ControlCommand)
@@ -393,34 +721,33 @@ class Controller:
             self.on_request,
             lambda text: msgs.VehicleReply(ok=False, error=text),
         )
-        self._reader = threading.Thread(target=self._read_loop, daemon=True)
-        self._reader.start()
+        self.link.start()
 
     # --- inputs ---------------------------------------------------------------
 
-    def _read_loop(self) -> None:
+    def _on_link_thread_start(self) -> None:
         if self.config.realtime_priority:
             self._become_realtime(self.config.realtime_priority)
-        while not self.service.stop_event.is_set():
-            asked = time.monotonic()
-            try:
-                message = self.link.recv_match(blocking=True, timeout=0.1)
-            except (OSError, ValueError) as exc:
-                self.service.log(logging.WARNING, f"MAVLink read failed: {exc}")
-                time.sleep(0.2)
-                continue
-            if message is None:
-                if time.monotonic() - asked < 0.05:
-                    # A link that answers "nothing" at once (closed, reconnecting) must not
-                    # become a busy loop, least of all on a real-time thread.
-                    time.sleep(0.01)
-                continue
-            kind = message.get_type()
-            if kind == "BAD_DATA":
-                continue
-            self.telemetry.update(message)
-            if kind == "ATTITUDE":
-                self.step()
+
+    def _on_link_down(self) -> None:
+        self.telemetry.forget()
+        self._intervals_requested = False  # ask again on the next connection
+
+    def _on_message(self, message) -> None:
+        """Every message from the autopilot, on the link thread."""
+        kind = message.get_type()
+        if kind in ("COMMAND_ACK", "STATUSTEXT"):
+            self.tracker.on_message(message)
+            return
+        self.telemetry.update(message)
+        if kind == "ATTITUDE":
+            self.step()
+
+    def _send_command(self, command: int, *params: float) -> bool:
+        """COMMAND_LONG to the autopilot (7 params, zero-padded); False if the link is down."""
+        values = [float(p) for p in params] + [0.0] * (7 - len(params))
+        target = self.link.target_system
+        return self.link.send(lambda mav: mav.command_long_send(target, 1, command, 0, *values))
 
     def _become_realtime(self, priority: int) -> None:
         """Put this thread (Linux: pid 0 is the calling thread) on SCHED_FIFO.
@@ -481,7 +808,9 @@ class Controller:
             )
         if sample.mode == "GUIDED":
             raise ValueError("override refused: GUIDED takes position targets, not pilot input")
-        target = self.link.target_system or 1
+        if self.telemetry.readiness():
+            raise ValueError(f"override refused: estimate not valid ({self.telemetry.readiness()})")
+        target = self.link.target_system
         with self._step_lock:
             self._override = (channels, time.monotonic())
             self._send_pilot_input(target, channels)
@@ -512,48 +841,81 @@ class Controller:
         return policy_law.law_name(self.law)
 
     def on_request(self, request: msgs.VehicleRequest) -> msgs.VehicleReply:
+        """ARM (an explicit request: the only way this controller ever arms), DISARM, SET_MODE.
+
+        Answered once the autopilot's HEARTBEAT shows it, or with what stands in the way:
+        the autopilot's refusal (ACK result and its STATUSTEXT reasons), an estimate not
+        valid yet (an ARM request then stays pending and arms once it is), a link down.
+        """
         mav = mavutil.mavlink
-        target = self.link.target_system or 1
-        with self.send_lock:
-            if request.action in (msgs.VehicleRequest.ARM, msgs.VehicleRequest.DISARM):
-                arm = request.action == msgs.VehicleRequest.ARM
-                self.link.mav.command_long_send(
-                    target,
-                    1,
-                    mav.MAV_CMD_COMPONENT_ARM_DISARM,
-                    0,
-                    1 if arm else 0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
+        since = time.monotonic()
+        error = ""
+        if request.action == msgs.VehicleRequest.ARM:
+            self.service.log(logging.INFO, "ARM requested on vehicle/request")
+            self.authority.request_arm()
+            authority = self.authority
+
+            def done() -> bool:
+                return self.telemetry.sample().armed or authority.state == "refused"
+
+            self._wait(done, ARM_REPLY_S)
+            ok = self.telemetry.sample().armed
+            if not ok:
+                error = f"not armed: {authority.state}: {authority.detail}"
+                if authority.wanted:
+                    error += " (the request stands: it arms once the autopilot accepts)"
+        elif request.action == msgs.VehicleRequest.DISARM:
+            self.service.log(logging.INFO, "DISARM requested on vehicle/request")
+            self.authority.request_disarm()
+            if not self._send_command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0):
+                error = "MAVLink link down: DISARM not sent"
+            self._wait(lambda: not self.telemetry.sample().armed, ACK_TIMEOUT_S)
+            ok = not self.telemetry.sample().armed
+        elif request.action == msgs.VehicleRequest.SET_MODE:
+            if request.mode not in SUB_MODES:
+                raise ValueError(f"mode must be one of {sorted(SUB_MODES)} (got {request.mode!r})")
+            self.authority.mode = request.mode  # a pending arm now arms in this mode
+            sent = self._send_command(
+                mav.MAV_CMD_DO_SET_MODE,
+                mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                SUB_MODES[request.mode],
+            )
+            result = (
+                self.tracker.wait_ack(mav.MAV_CMD_DO_SET_MODE, since, ACK_TIMEOUT_S)
+                if sent
+                else None
+            )
+            if result not in (None, mav.MAV_RESULT_ACCEPTED):
+                time.sleep(0.3)  # the reasons follow the ACK
+                reasons = "; ".join(dict.fromkeys(self.tracker.refusals_since(since)))
+                error = f"mode {request.mode} {result_name(result)}" + (
+                    f": {reasons}" if reasons else ""
                 )
-                done = lambda: self.telemetry.armed == arm  # noqa: E731
-            elif request.action == msgs.VehicleRequest.SET_MODE:
-                if request.mode not in SUB_MODES:
-                    raise ValueError(
-                        f"mode must be one of {sorted(SUB_MODES)} (got {request.mode!r})"
-                    )
-                self.link.mav.set_mode_send(
-                    target, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SUB_MODES[request.mode]
-                )
-                done = lambda: self.telemetry.mode == request.mode  # noqa: E731
             else:
-                raise ValueError("action must be ARM, DISARM or SET_MODE")
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and not done():
-            time.sleep(0.02)
+                self._wait(lambda: self.telemetry.mode == request.mode, ACK_TIMEOUT_S)
+            ok = self.telemetry.mode == request.mode
+            if not sent:
+                error = "MAVLink link down: SET_MODE not sent"
+        else:
+            raise ValueError("action must be ARM, DISARM or SET_MODE")
+        if not ok and not error:
+            error = f"the autopilot did not confirm within {ACK_TIMEOUT_S:.0f} s"
         reply = msgs.VehicleReply(
             header=self.service.next_header(),
-            ok=done(),
+            ok=ok,
             mode=self.telemetry.mode,
-            armed=self.telemetry.armed,
+            armed=self.telemetry.sample().armed,
+            error=error if not ok else "",
         )
-        if not reply.ok:
-            reply.error = "the autopilot did not confirm within 3 s"
+        if not ok:
+            self.service.log(logging.WARNING, f"request {request.action}: {error}")
         return reply
+
+    def _wait(self, predicate, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not predicate():
+            if self.service.stop_event.wait(0.02):
+                return
 
     # --- the 50 Hz loop -------------------------------------------------------
 
@@ -571,46 +933,18 @@ class Controller:
     def _request_intervals(self) -> None:
         mav = mavutil.mavlink
         interval_us = 1e6 / self.config.telemetry_rate_hz
-        with self.send_lock:
-            for name in TELEMETRY_MESSAGES:
-                self.link.mav.command_long_send(
-                    self.link.target_system or 1,
-                    1,
-                    mav.MAV_CMD_SET_MESSAGE_INTERVAL,
-                    0,
-                    getattr(mav, f"MAVLINK_MSG_ID_{name}"),
-                    interval_us,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                )
-
-    def _arm_if_asked(self, state: msgs.VehicleState) -> None:
-        mode = self.config.arm_mode
-        now = time.monotonic()
-        if not mode or (state.armed and state.mode == mode) or now - self._last_arm_try < 2.0:
-            return
-        self._last_arm_try = now
-        mav = mavutil.mavlink
-        target = self.link.target_system or 1
-        with self.send_lock:
-            if state.mode != mode:
-                self.link.mav.set_mode_send(
-                    target, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SUB_MODES[mode]
-                )
-            if not state.armed:
-                self.link.mav.command_long_send(
-                    target, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
-                )
-        self.service.log(logging.INFO, f"asking the autopilot for {mode}, armed")
+        for name in TELEMETRY_MESSAGES:
+            self._send_command(
+                mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                getattr(mav, f"MAVLINK_MSG_ID_{name}"),
+                interval_us,
+            )
 
     def _send_pilot_input(self, target: int, channels: np.ndarray) -> None:
-        with self.send_lock:
-            if self.config.pilot_input == "manual_control":
-                axes = manual_control_of_channels(channels)
-                self.link.mav.manual_control_send(
+        if self.config.pilot_input == "manual_control":
+            axes = manual_control_of_channels(channels)
+            self.link.send(
+                lambda mav: mav.manual_control_send(
                     target,
                     axes["x"],
                     axes["y"],
@@ -621,20 +955,24 @@ class Controller:
                     s=axes["s"],
                     t=axes["t"],
                 )
-            else:
-                self.link.mav.rc_channels_override_send(
-                    target, 1, *pwm_of_channels(channels, self.config.stick_us)
-                )
+            )
+        else:
+            pwm = pwm_of_channels(channels, self.config.stick_us)
+            self.link.send(lambda mav: mav.rc_channels_override_send(target, 1, *pwm))
 
     def tick(self) -> None:
-        """The watchdog period: the GCS heartbeat, and the hold when telemetry stops."""
+        """The service loop's period: the GCS heartbeat, the arming authority, and the
+        hold (and a stale ``vehicle/state``) when telemetry stops. Never waits on the link."""
         now = time.monotonic()
         if now - self._last_gcs_heartbeat >= 1.0:
             self._last_gcs_heartbeat = now
-            with self.send_lock:
-                self.link.mav.heartbeat_send(
+            self.link.send(
+                lambda mav: mav.heartbeat_send(
                     mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
+            )
+        sample = self.telemetry.sample()
+        self.authority.poll(sample.armed, sample.mode, self.link.up, self.telemetry.readiness(now))
         received_at = self.telemetry.received_at
         if received_at == 0.0 or now - received_at > self.config.telemetry_timeout_s:
             self.step()
@@ -644,27 +982,55 @@ class Controller:
         with self._step_lock:
             self._step()
 
+    def _mark(self, state: msgs.VehicleState, sample: TelemetrySample, not_ready: str) -> None:
+        """The readiness, link and arming-authority fields of a published state."""
+        state.estimate_valid = not not_ready
+        state.link_up = self.link.up
+        state.telemetry_age_s = float(sample.age) if sample.received_ns else -1.0
+        authority = self.authority
+        state.authority = (
+            f"{authority.state}: {authority.detail}" if authority.detail else (authority.state)
+        )
+        state.failsafe = authority.failsafe
+
     def _step(self) -> None:
         if self.telemetry.received_at == 0.0:
+            # Nothing heard yet (or since the link came back): say so, at the loop's rate.
+            now = time.monotonic()
+            if now - self._last_stale_publish >= WATCHDOG_PERIOD_S * 0.9:
+                self._last_stale_publish = now
+                sample = self.telemetry.sample()
+                state = msgs.VehicleState(header=self.service.next_header(), mode=sample.mode)
+                self._mark(state, sample, "no telemetry")
+                self.state_pub.put(state)
             return
-        if not self._intervals_requested:
+        if not self._intervals_requested and self.link.up:
             self._intervals_requested = True
             self._request_intervals()
         sample = self.telemetry.sample()
         observation = sample.observation
-        holding = sample.age > self.config.telemetry_timeout_s
+        holding = sample.age > self.config.telemetry_timeout_s or not self.link.up
         if sample.received_ns == self._last_state_ns and not holding:
             return  # no new telemetry: the autopilot keeps the last input
         self._last_state_ns = sample.received_ns
+        # No command other than neutral until the autopilot's estimate is valid.
+        not_ready = self.telemetry.readiness()
+        if sample.armed and not self._stepped_armed:
+            self._on_armed()
+        self._stepped_armed = sample.armed
         self._join_pending_plan(observation.pose[:3])
-        target = self.link.target_system or 1
+        target = self.link.target_system
         reference = None
         law = self.law
         # A live trial's override went out when it came (on_override): nothing to send.
         overridden = (
-            self._override_in_force() and not holding and sample.armed and sample.mode != "GUIDED"
+            self._override_in_force()
+            and not holding
+            and not not_ready
+            and sample.armed
+            and sample.mode != "GUIDED"
         )
-        if holding or not sample.armed:
+        if holding or not sample.armed or not_ready:
             channels = np.zeros(6)
             if not sample.armed:
                 self._hold_reference = None  # once armed again, hold where it is then
@@ -689,7 +1055,7 @@ class Controller:
             mode=sample.mode,
             state_stamp_ns=sample.received_ns,
             law=policy_law.law_name(law),
-            holding=holding,
+            holding=holding or bool(not_ready),
             channels=channels.tolist(),
         )
         if reference is not None:
@@ -702,6 +1068,7 @@ class Controller:
         command.header.CopyFrom(self.service.next_header())
         command.header.stamp_ns = sent_ns
         state.header.seq = self.service.next_header().seq
+        self._mark(state, sample, not_ready)
         if self.arm is not None:
             self.arm.poll()
             state.joint_positions.extend(self.arm.positions.tolist())
@@ -716,7 +1083,18 @@ class Controller:
             self.cmd_pub.put(command)
         self.state_pub.put(state)
         self._publish_pose(state)
-        self._arm_if_asked(state)
+
+    def _on_armed(self) -> None:
+        """The vehicle just armed: the law starts from rest where the vehicle is, and an
+        active plan is joined again at its point nearest the vehicle (not where its clock
+        got to while disarmed)."""
+        self._hold_reference = None
+        if hasattr(self.law, "reset"):
+            self.law.reset()
+        with self._plan_lock:
+            if self.reference is not None and self._pending_plan is None:
+                self._pending_plan = (self.reference, self.plan_id, self.plan_joints)
+                self.reference = None
 
     def _send_position_target(self, target: int, pose_ref: np.ndarray) -> None:
         mav = mavutil.mavlink
@@ -731,10 +1109,11 @@ class Controller:
             | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
             | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         )
-        with self.send_lock:
-            self.link.mav.set_position_target_local_ned_send(
+        self.link.send(
+            lambda m: m.set_position_target_local_ned_send(
                 0, target, 1, mav.MAV_FRAME_LOCAL_NED, mask, *ned, 0, 0, 0, 0, 0, 0, yaw_ned, 0
             )
+        )
 
     def _publish_pose(self, state: msgs.VehicleState) -> None:
         pose = msgs.PoseInFrame(frame_id="world")
@@ -759,15 +1138,17 @@ class Controller:
         self.tf_pub.put(tf)
 
     def close(self) -> None:
-        target = self.link.target_system or 1
+        target = self.link.target_system
         if self.config.pilot_input == "manual_control":
             self._send_pilot_input(target, np.zeros(6))  # neutral sticks, then the failsafe
         else:
-            with self.send_lock:
-                # Release the overrides at once rather than leaving them for the 3 s expiry.
-                self.link.mav.rc_channels_override_send(target, 1, *([0] * 8))
-        self._reader.join(timeout=1.0)
+            # Release the overrides at once rather than leaving them for the 3 s expiry.
+            self.link.send(lambda mav: mav.rc_channels_override_send(target, 1, *([0] * 8)))
         self.link.close()
+        try:
+            self.claim.undeclare()
+        except Exception:  # noqa: BLE001 - the session may be closing already
+            pass
         if self.arm is not None:
             self.arm.close()
 
@@ -784,7 +1165,11 @@ def main(service: Service, args) -> None:
         policy=args.policy,
         mavlink_key=args.mavlink_key,
     )
-    controller = Controller(service, config)
+    try:
+        controller = Controller(service, config)
+    except ClaimRefused as exc:
+        service.log(logging.ERROR, str(exc))
+        raise SystemExit(f"services.controller: {exc}") from None
     arm = f", arm {controller.arm.description}" if controller.arm is not None else ""
     service.log(logging.INFO, f"MAVLink link {args.mavlink} ({config.pilot_input}){arm}")
     # What exists now lives for the whole run: out of the collector's sight, so a
@@ -810,7 +1195,11 @@ def add_arguments(parser) -> None:
         "--stick-us", type=float, default=ControllerConfig.stick_us, help="rc_override only"
     )
     parser.add_argument(
-        "--arm", default=None, metavar="MODE", help="set MODE and arm once telemetry arrives"
+        "--arm",
+        default=None,
+        metavar="MODE",
+        help="one arm request at start: set MODE and arm once the estimate is valid "
+        "(never again on its own after a disarm)",
     )
     parser.add_argument(
         "--reach-udp",

@@ -38,11 +38,22 @@ def free_port() -> int:
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+# EKF_STATUS_REPORT flags of ArduSub SITL with a position source, and the SYS_STATUS
+# sensors the controller checks (gyro, accel, baro, AHRS): a valid estimate.
+EKF_GOOD = 0x33F
+SENSORS_GOOD = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_AHRS
+)
+
 
 class TinySub:
     """A first-order vehicle behind ArduSub's MAVLink surface: heartbeat, attitude, local
-    position; arms on COMMAND_LONG, changes mode on SET_MODE, moves on MANUAL_CONTROL
-    (x forward, y starboard, z 500 neutral / > 500 up, as ArduSub reads them)."""
+    position, a valid EKF_STATUS_REPORT and SYS_STATUS; arms on COMMAND_LONG, changes
+    mode on DO_SET_MODE or SET_MODE, ACKs commands, moves on MANUAL_CONTROL (x forward,
+    y starboard, z 500 neutral / > 500 up, as ArduSub reads them)."""
 
     def __init__(self, port: int) -> None:
         self.server = socket.create_server(("127.0.0.1", port))
@@ -53,13 +64,15 @@ class TinySub:
         self.armed = False
         self.mode = SUB_MODES["MANUAL"]
         self.sticks: list[tuple[float, float, float]] = []
+        self.replies: list = []
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.thread = threading.Thread(target=self.run, daemon=True)
         self.thread.start()
 
     def run(self) -> None:
         conn, _ = self.server.accept()
         conn.settimeout(0.005)
-        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        mav = self.mav
         start = time.monotonic()
         last = start
         tick = 0
@@ -87,6 +100,24 @@ class TinySub:
                 mav.local_position_ned_encode(boot_ms, *self.position_ned, 0.0, 0.0, 0.0),
             ]
             if tick % 10 == 1:
+                out.append(mav.ekf_status_report_encode(EKF_GOOD, 0, 0, 0, 0, 0))
+                out.append(
+                    mav.sys_status_encode(
+                        SENSORS_GOOD,
+                        SENSORS_GOOD,
+                        SENSORS_GOOD,
+                        100,
+                        16000,
+                        0,
+                        100,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                    )
+                )
                 out.append(
                     mav.heartbeat_encode(
                         mavlink.MAV_TYPE_SUBMARINE,
@@ -96,6 +127,8 @@ class TinySub:
                         4,
                     )
                 )
+            out.extend(self.replies)
+            self.replies = []
             try:
                 conn.sendall(b"".join(m.pack(mav) for m in out))
             except OSError:
@@ -104,8 +137,12 @@ class TinySub:
 
     def handle(self, message) -> None:
         kind = message.get_type()
-        if kind == "COMMAND_LONG" and message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = message.param1 == 1
+        if kind == "COMMAND_LONG":
+            if message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = message.param1 == 1
+            elif message.command == mavlink.MAV_CMD_DO_SET_MODE:
+                self.mode = int(message.param2)
+            self.replies.append(self.mav.command_ack_encode(message.command, 0, 0, 0, 255, 0))
         elif kind == "SET_MODE":
             self.mode = message.custom_mode
         elif kind == "MANUAL_CONTROL" and message.get_srcSystem() == 255:

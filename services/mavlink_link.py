@@ -1,0 +1,317 @@
+"""The controller's MAVLink boundary: one connection on its own thread, never blocking anyone.
+
+:class:`MavlinkLink` owns the pymavlink connection. Its thread connects, reads
+and hands every message to ``on_message`` (the controller's step runs there, on
+each ATTITUDE); when the link goes silent for ``silence_s`` or fails it closes
+the connection and reconnects with a backoff, in that thread only. Sending
+(:meth:`MavlinkLink.send`) never waits on a reconnect: while the link is down a
+send is dropped and says so (False), so the service's loop, its heartbeat and
+``vehicle/state`` keep going through a cut of any length (issue 17, defect 2:
+pymavlink's ``autoreconnect`` used to block the sender for 6 s per try).
+
+:class:`CommandTracker` keeps what the autopilot answered: every COMMAND_ACK
+and STATUSTEXT is logged and kept, so a refused command is reported with the
+autopilot's reasons ("Arm: Battery 1 unhealthy", "Mode change failed: GUIDED
+requires position"), never assumed to have worked.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402 - MAVLINK20 must be set before the import
+
+MAV = mavutil.mavlink
+RESULT_NAMES = {
+    MAV.MAV_RESULT_ACCEPTED: "ACCEPTED",
+    MAV.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
+    MAV.MAV_RESULT_DENIED: "DENIED",
+    MAV.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
+    MAV.MAV_RESULT_FAILED: "FAILED",
+    MAV.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS",
+}
+COMMAND_NAMES = {
+    MAV.MAV_CMD_COMPONENT_ARM_DISARM: "ARM_DISARM",
+    MAV.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
+    MAV.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+    MAV.MAVLINK_MSG_ID_SET_MODE: "SET_MODE",
+}
+# STATUSTEXTs that name why a command was refused, or a failsafe the autopilot took.
+REFUSAL_PREFIXES = ("PreArm:", "Arm:", "Mode change failed", "Flight mode change failed")
+FAILSAFE_MARKS = (
+    "Lost manual control",
+    "heartbeat lost",
+    "Leak",
+    "EKF bad",
+    "Depth sensor error",
+    "failsafe",
+    "Failsafe",
+    "Motor test timed out",
+)
+
+
+@dataclass(frozen=True)
+class StatusText:
+    received_at: float  # time.monotonic()
+    severity: int
+    text: str
+
+
+class CommandTracker:
+    """COMMAND_ACKs and STATUSTEXTs as they come, for whoever waits on a command."""
+
+    def __init__(self, log: Callable[[int, str], None], keep: int = 64) -> None:
+        self._log = log
+        self._cond = threading.Condition()
+        self._acks: deque[tuple[float, int, int]] = deque(maxlen=keep)  # (t, command, result)
+        self.texts: deque[StatusText] = deque(maxlen=keep)
+
+    def on_message(self, message) -> None:
+        kind = message.get_type()
+        if kind == "COMMAND_ACK":
+            now = time.monotonic()
+            name = COMMAND_NAMES.get(message.command, str(message.command))
+            result = RESULT_NAMES.get(message.result, str(message.result))
+            level = logging.INFO if message.result == MAV.MAV_RESULT_ACCEPTED else logging.WARNING
+            if message.command != MAV.MAV_CMD_SET_MESSAGE_INTERVAL or level != logging.INFO:
+                self._log(level, f"autopilot: COMMAND_ACK {name} {result}")
+            with self._cond:
+                self._acks.append((now, int(message.command), int(message.result)))
+                self._cond.notify_all()
+        elif kind == "STATUSTEXT":
+            text = str(message.text).rstrip("\x00")
+            severity = int(message.severity)
+            level = (
+                logging.ERROR
+                if severity <= MAV.MAV_SEVERITY_ERROR
+                else logging.WARNING
+                if severity == MAV.MAV_SEVERITY_WARNING
+                else logging.INFO
+            )
+            self._log(level, f"autopilot: {text}")
+            with self._cond:
+                self.texts.append(StatusText(time.monotonic(), severity, text))
+                self._cond.notify_all()
+
+    def ack_since(self, command: int, since: float) -> int | None:
+        """The result of the first ACK of ``command`` received after ``since`` (None: none yet)."""
+        with self._cond:
+            for at, cmd, result in self._acks:
+                if cmd == command and at >= since:
+                    return result
+        return None
+
+    def wait_ack(self, command: int, since: float, timeout_s: float) -> int | None:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for at, cmd, result in self._acks:
+                    if cmd == command and at >= since:
+                        return result
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+
+    def refusals_since(self, since: float) -> list[str]:
+        """The refusal reasons (PreArm:/Arm:/Mode change failed...) received after ``since``."""
+        with self._cond:
+            return [
+                t.text
+                for t in self.texts
+                if t.received_at >= since and t.text.startswith(REFUSAL_PREFIXES)
+            ]
+
+    def failsafe_since(self, since: float) -> str:
+        """The latest failsafe text after ``since`` ("" if none)."""
+        with self._cond:
+            for t in reversed(self.texts):
+                if t.received_at < since:
+                    break
+                if any(mark in t.text for mark in FAILSAFE_MARKS):
+                    return t.text
+        return ""
+
+
+def _raise_closed() -> None:
+    raise ConnectionResetError("the autopilot closed the connection")
+
+
+def result_name(result: int | None) -> str:
+    return "no ACK" if result is None else RESULT_NAMES.get(result, str(result))
+
+
+class MavlinkLink:
+    """One MAVLink connection served by its own thread; sends never block on it.
+
+    Args:
+        url: any pymavlink connection string (tcp:, udpin:, udpout:, serial, .tlog).
+        on_message: called on the link thread for every decoded message.
+        log: ``log(level, text)``.
+        stop: the service's stop event (the thread ends with it).
+        silence_s: no byte from the autopilot for this long = the link is down.
+        configure: called with each new connection (e.g. MAVLink2 signing), on the link thread.
+        on_down: called when the link is found down (what was heard no longer holds).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        on_message: Callable[[object], None],
+        log: Callable[[int, str], None],
+        stop: threading.Event,
+        source_system: int = 255,
+        source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER,
+        silence_s: float = 2.0,
+        configure: Callable[[object], None] | None = None,
+        on_thread_start: Callable[[], None] | None = None,
+        on_down: Callable[[], None] | None = None,
+    ) -> None:
+        self.url = url
+        self.on_message = on_message
+        self._log = log
+        self.stop = stop
+        self.source_system = source_system
+        self.source_component = source_component
+        self.silence_s = silence_s
+        self.configure = configure
+        self.on_thread_start = on_thread_start
+        self.on_down = on_down
+        self._closing = threading.Event()
+        self.send_lock = threading.Lock()
+        self.conn = None
+        self.target_system = 1
+        self.connected_at = 0.0
+        self.last_received = 0.0
+        self.connects = 0
+        self.drops = 0
+        self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
+
+    def start(self) -> MavlinkLink:
+        self._thread.start()
+        return self
+
+    @property
+    def up(self) -> bool:
+        """Connected and hearing from the autopilot within ``silence_s``."""
+        return (
+            self.conn is not None
+            and self.last_received > 0.0
+            and time.monotonic() - self.last_received <= self.silence_s
+        )
+
+    def send(self, build: Callable[[object], None]) -> bool:
+        """``build(mav)`` on the live connection (e.g. ``lambda m: m.heartbeat_send(...)``).
+
+        False, at once, when the link is down: nothing waits for a reconnect.
+        """
+        with self.send_lock:
+            conn = self.conn
+            if conn is None:
+                return False
+            try:
+                build(conn.mav)
+                return True
+            except (OSError, ValueError) as exc:
+                self.drops += 1
+                if self.drops <= 3 or self.drops % 100 == 0:
+                    self._log(logging.WARNING, f"MAVLink send failed ({exc}); {self.drops} so far")
+                return False
+
+    # --- the link thread ------------------------------------------------------
+
+    def _connect(self):
+        conn = mavutil.mavlink_connection(
+            self.url,
+            source_system=self.source_system,
+            source_component=self.source_component,
+            autoreconnect=False,
+            retries=0,
+        )
+        if hasattr(conn, "handle_eof"):
+            # pymavlink's TCP link prints and carries on at EOF without autoreconnect:
+            # raise instead, so this thread closes and reconnects at once.
+            conn.handle_eof = _raise_closed
+            conn.handle_disconnect = _raise_closed
+        if self.configure is not None:
+            self.configure(conn)
+        return conn
+
+    def _close(self, why: str) -> None:
+        with self.send_lock:
+            conn, self.conn = self.conn, None
+        if self.on_down is not None:
+            self.on_down()
+        if conn is not None:
+            try:
+                conn.close()
+            except OSError:
+                pass
+            self._log(logging.WARNING, f"MAVLink link {self.url} down ({why}); reconnecting")
+
+    def _run(self) -> None:
+        if self.on_thread_start is not None:
+            self.on_thread_start()
+        backoff = 0.2
+        while not (self.stop.is_set() or self._closing.is_set()):
+            if self.conn is None:
+                try:
+                    conn = self._connect()
+                except (OSError, ValueError, TypeError) as exc:
+                    if self.connects == 0 and backoff <= 0.2:
+                        self._log(logging.WARNING, f"MAVLink {self.url}: {exc}; retrying")
+                    self._closing.wait(backoff)
+                    backoff = min(backoff * 2.0, 2.0)
+                    continue
+                backoff = 0.2
+                with self.send_lock:
+                    self.conn = conn
+                self.connects += 1
+                self.connected_at = time.monotonic()
+                if self.connects > 1:
+                    self._log(logging.INFO, f"MAVLink link {self.url} reconnected")
+            self._read_once()
+
+    def _read_once(self) -> None:
+        conn = self.conn
+        asked = time.monotonic()
+        try:
+            message = conn.recv_match(blocking=True, timeout=0.1)
+        except (OSError, ValueError) as exc:
+            self._close(f"read failed: {exc}")
+            return
+        now = time.monotonic()
+        if message is None:
+            heard = max(self.last_received, self.connected_at)
+            if now - heard > self.silence_s:
+                self._close(f"nothing heard for {now - heard:.1f} s")
+            elif now - asked < 0.05:
+                # A link that answers "nothing" at once (closed by the peer) must not
+                # become a busy loop, least of all on a real-time thread.
+                time.sleep(0.01)
+            return
+        if message.get_type() == "BAD_DATA":
+            return
+        self.last_received = now
+        if message.get_type() == "HEARTBEAT" and message.type != MAV.MAV_TYPE_GCS:
+            self.target_system = message.get_srcSystem() or 1
+        self.on_message(message)
+
+    def close(self) -> None:
+        self._closing.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        with self.send_lock:
+            conn, self.conn = self.conn, None
+        if conn is not None:
+            try:
+                conn.close()
+            except OSError:
+                pass
