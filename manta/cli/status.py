@@ -1,6 +1,16 @@
-"""``manta status``: the live services of a stack, their tokens and heartbeats."""
+"""``manta status``: the live services of a stack, their tokens and heartbeats.
+
+It joins as a Zenoh client of the hub (or router): the hub holds every
+service's token, so the client sees them all at once. A peer that has only
+just connected sees the few its gossip has reached yet (issue 17: it listed
+0-2 of 6). The token list is also merged with what a liveliness subscriber
+sees during ``--timeout``'s first half second, and the supervisor's table says
+which service it has started and whether each is alive.
+"""
 
 from __future__ import annotations
+
+import time
 
 
 def register(subparsers) -> None:
@@ -10,22 +20,48 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
+def live_tokens(session, vehicle: str, timeout_s: float) -> list[str]:
+    """Names of the services holding ``manta/<vehicle>/alive/*`` tokens."""
+    key = f"manta/{vehicle}/alive/*"
+    seen: set[str] = set()
+
+    def on_token(sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == sample.kind.PUT:
+            seen.add(name)
+        else:
+            seen.discard(name)
+
+    subscriber = session.liveliness().declare_subscriber(key, on_token, history=True)
+    try:
+        found = {
+            str(r.ok.key_expr).rsplit("/", 1)[-1]
+            for r in session.liveliness().get(key, timeout=timeout_s)
+            if r.ok is not None
+        }
+        time.sleep(min(0.5, timeout_s))
+        return sorted(found | seen)
+    finally:
+        subscriber.undeclare()
+
+
 def run(args) -> int:
     import zenoh
 
     from manta import msgs
+    from services.session import ZenohProfile
     from services.supervisor import load_profile
 
     profile = load_profile(args.profile)
-    session = zenoh.open(profile.observer_zenoh().to_config())
+    where = f"router {profile.router}" if profile.router else f"hub {profile.hub}"
+    client = ZenohProfile(mode="client", listen=(), connect=(profile.router or profile.hub,))
     try:
-        tokens = sorted(
-            str(r.ok.key_expr).rsplit("/", 1)[-1]
-            for r in session.liveliness().get(
-                f"manta/{profile.vehicle}/alive/*", timeout=args.timeout
-            )
-            if r.ok is not None
-        )
+        session = zenoh.open(client.to_config())
+    except zenoh.ZError:
+        print(f"vehicle {profile.vehicle}, {where}: nothing answers there (no stack running)")
+        return 1
+    try:
+        tokens = live_tokens(session, profile.vehicle, args.timeout)
         status = None
         for reply in session.get(
             f"manta/{profile.vehicle}/supervisor/status", timeout=args.timeout
@@ -34,9 +70,8 @@ def run(args) -> int:
                 status = msgs.decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding))
     finally:
         session.close()
-    where = f"router {profile.router}" if profile.router else f"hub {profile.hub}"
     print(f"vehicle {profile.vehicle}, {where}")
-    print(f"live tokens: {', '.join(tokens) if tokens else 'none'}")
+    print(f"live tokens ({len(tokens)}): {', '.join(tokens) if tokens else 'none'}")
     if status is None:
         print("no supervisor answered")
         return 1 if not tokens else 0

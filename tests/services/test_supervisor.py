@@ -272,3 +272,50 @@ def test_a_crashing_service_backs_off_and_is_rate_limited(tmp_path, hub_endpoint
     delays = [float(d) for d in re.findall(r"exited with code 3; restart in ([\d.]+) s", text)]
     assert delays[:4] == [0.0, 0.2, 0.4, 0.8]
     assert "crasher: 4 starts within 120 s (max_starts)" in text
+
+
+FOUR = """
+[[services]]
+name = "recorder"
+command = ["{python}", "-m", "services.recorder", "{zenoh}", "--out", "REC"]
+[[services]]
+name = "planner"
+command = ["{python}", "-m", "services.planner", "{zenoh}"]
+[[services]]
+name = "monitor"
+command = ["{python}", "-m", "services.monitor", "{zenoh}"]
+[[services]]
+name = "learner"
+command = ["{python}", "-m", "services.learner", "{zenoh}"]
+"""
+
+
+def test_manta_status_lists_every_live_service(tmp_path, hub_endpoint, wait_until):
+    """Defect 9: ``manta status`` listed 0-2 of 6 live services under "live tokens"."""
+    vehicle = "sup6"
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        FOUR.replace("REC", str(tmp_path / "rec")),
+    )
+    supervisor = start_supervisor(profile)
+    session = observer(hub_endpoint)
+    try:
+        wait_running(session, vehicle, "learner", wait_until)
+        status = subprocess.run(
+            [sys.executable, "-m", "manta.cli", "status", "--profile", str(profile)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        session.close()
+        stop_supervisor(supervisor)
+    assert status.returncode == 0, status.stderr[-2000:]
+    assert "live tokens (5): learner, monitor, planner, recorder, supervisor" in status.stdout
+    rows = [line.split() for line in status.stdout.splitlines()[3:]]
+    assert [(row[0], row[1], row[4]) for row in rows] == [
+        (name, "running", "yes") for name in ("recorder", "planner", "monitor", "learner")
+    ]
