@@ -383,11 +383,11 @@ def write_report(rows: list[FaultRow], out: Path, command: str) -> Path:
 
 
 def run(args) -> int:
+    import tempfile
+
     import zenoh
 
     from services.session import ZenohProfile
-
-    import tempfile
 
     report_dir = Path(args.out).resolve()
     out = Path(args.work or tempfile.mkdtemp(prefix="manta-faults-")).resolve()
