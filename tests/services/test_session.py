@@ -96,3 +96,36 @@ def test_keys_reject_a_vehicle_name_with_wildcards():
     with pytest.raises(ValueError, match="vehicle must be a non-empty name"):
         Keys("bad/*")
     assert Keys("rov1").vehicle_state == "manta/rov1/vehicle/state"
+
+
+def test_rejections_are_logged_once_per_reason_and_counted():
+    """Defect 6: a flood of one reason hid a rarer one (per-key rate limit), while
+    identical lines repeated elsewhere."""
+    from services.session import RejectionLog
+
+    lines = []
+    rejections = RejectionLog(lambda level, text: lines.append(text), summary_period_s=3600.0)
+    for k in range(500):
+        rejections.add(f"speed {k}e-9 must be in [0.01, 1] m/s")
+    rejections.add("plan 7: point 3 is NaN")
+    for _ in range(30):
+        rejections.add("plan 7: point 3 is NaN")
+    assert lines == [
+        "rejected: speed 0e-9 must be in [0.01, 1] m/s (first of this reason)",
+        "rejected: plan 7: point 3 is NaN (first of this reason)",
+    ]
+    assert sorted(rejections.counts.values()) == [31, 500] and rejections.total() == 531
+
+
+def test_a_repeated_reason_gets_a_summary_line_with_its_count():
+    from services.session import RejectionLog
+
+    lines = []
+    rejections = RejectionLog(lambda level, text: lines.append(text), summary_period_s=0.0)
+    rejections.add("bad thing 1")
+    rejections.add("bad thing 2")
+    assert lines[-1] == "rejected 2 times (1 since the last line): bad thing 2"
+    many = RejectionLog(lambda level, text: lines.append(text), max_reasons=3)
+    for k in range(100):
+        many.add(f"reason {'abcdefghij'[k % 10]}")
+    assert len(many.counts) == 4 and many.counts["other"] == 70  # bounded under a flood
