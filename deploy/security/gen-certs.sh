@@ -41,13 +41,16 @@ case "$ADDR" in
 esac
 
 HERE="$(cd "$(dirname "$0")" && pwd)"
-mkdir -p "$OUT"
-OUT="$(cd "$OUT" && pwd)"
-if [ "$ALLOW_IN_REPO" -eq 0 ] && git -C "$OUT" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+PARENT="$OUT"
+while [ ! -d "$PARENT" ]; do PARENT="$(dirname "$PARENT")"; done
+if [ "$ALLOW_IN_REPO" -eq 0 ] && command -v git >/dev/null \
+   && git -C "$PARENT" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
   echo "gen-certs: $OUT is inside a git work tree; keys must never be committed." >&2
   echo "           Choose a directory outside it (e.g. /etc/manta/zenoh) or pass --allow-in-repo." >&2
   exit 2
 fi
+mkdir -p "$OUT"
+OUT="$(cd "$OUT" && pwd)"
 if [ -e "$OUT/ca.key" ]; then
   echo "gen-certs: $OUT/ca.key exists; refusing to overwrite a CA (remove the directory first)" >&2
   exit 2
