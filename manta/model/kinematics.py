@@ -13,6 +13,9 @@ flops and there is no Python loop over configurations.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from manta.model.description import JOINT_HINGE, JOINT_SLIDE, UVMSDescription
@@ -103,45 +106,98 @@ def pinocchio_configuration(q) -> np.ndarray:
     return np.concatenate([q[:, 0:3], base_quaternion(q, "xyzw"), q[:, 6:]], axis=1)
 
 
-def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues rotation about a fixed unit axis for a batch of angles, (B, 3, 3)."""
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
-    t = 1.0 - c
-    rot = np.empty(angle.shape + (3, 3))
-    rot[:, 0, 0] = c + x * x * t
-    rot[:, 0, 1] = x * y * t - z * s
-    rot[:, 0, 2] = x * z * t + y * s
-    rot[:, 1, 0] = y * x * t + z * s
-    rot[:, 1, 1] = c + y * y * t
-    rot[:, 1, 2] = y * z * t - x * s
-    rot[:, 2, 0] = z * x * t - y * s
-    rot[:, 2, 1] = z * y * t + x * s
-    rot[:, 2, 2] = c + z * z * t
-    return rot
-
-
 def body_poses(desc: UVMSDescription, q) -> tuple[np.ndarray, np.ndarray]:
-    """World poses of every body of the chain: positions (B, K, 3), rotations (B, K, 3, 3)."""
+    """World poses of every body of the chain: positions (B, K, 3), rotations (B, K, 3, 3).
+
+    One compiled pass (numba) over configurations and bodies: the planner calls this on
+    batches of 50-300 configurations thousands of times per plan, where a stacked-numpy
+    walk spends most of its time in per-body call overhead."""
     q = check_full_configuration(q)
-    count = len(q)
-    positions = np.empty((count, len(desc.body_names), 3))
-    rotations = np.empty((count, len(desc.body_names), 3, 3))
-    positions[:, 0] = q[:, 0:3]
-    rotations[:, 0] = rotation_zyx(q[:, 3], q[:, 4], q[:, 5])
-    for k in range(1, len(desc.body_names)):
-        parent = desc.body_parent[k]
-        parent_rot = rotations[:, parent]
-        positions[:, k] = positions[:, parent] + parent_rot @ desc.body_pos[k]
-        rot = parent_rot @ desc.body_rot[k]
-        kind = desc.joint_kind[k]
-        if kind == JOINT_HINGE:
-            rot = rot @ _axis_rotation(desc.joint_axis[k], q[:, 6 + desc.joint_index[k]])
-        elif kind == JOINT_SLIDE:
-            travel = q[:, 6 + desc.joint_index[k], None] * desc.joint_axis[k]
-            positions[:, k] += np.einsum("bij,bj->bi", rot, travel)
-        rotations[:, k] = rot
+    count, bodies = len(q), len(desc.body_names)
+    positions = np.empty((count, bodies, 3))
+    rotations = np.empty((count, bodies, 3, 3))
+    _body_poses_kernel(
+        np.ascontiguousarray(q),
+        np.asarray(desc.body_parent, dtype=np.int64),
+        np.ascontiguousarray(desc.body_pos, dtype=np.float64),
+        np.ascontiguousarray(desc.body_rot, dtype=np.float64),
+        np.asarray(desc.joint_kind, dtype=np.int64),
+        np.ascontiguousarray(desc.joint_axis, dtype=np.float64),
+        np.asarray(desc.joint_index, dtype=np.int64),
+        JOINT_HINGE,
+        JOINT_SLIDE,
+        positions,
+        rotations,
+    )
     return positions, rotations
+
+
+@numba.njit(cache=True)
+def _body_poses_kernel(
+    q, parent, body_pos, body_rot, joint_kind, joint_axis, joint_index, hinge, slide, pos, rot
+):
+    """``body_poses`` for every configuration: R_k = R_parent R_fixed,k [Rodrigues(a_k, q)],
+    p_k = p_parent + R_parent t_k [+ R_k a_k q for a slide] (rotation_zyx at the base)."""
+    local = np.empty((3, 3))
+    joint = np.empty((3, 3))
+    for b in range(q.shape[0]):
+        cr, sr = math.cos(q[b, 3]), math.sin(q[b, 3])
+        cp, sp = math.cos(q[b, 4]), math.sin(q[b, 4])
+        cy, sy = math.cos(q[b, 5]), math.sin(q[b, 5])
+        pos[b, 0, 0], pos[b, 0, 1], pos[b, 0, 2] = q[b, 0], q[b, 1], q[b, 2]
+        rot[b, 0, 0, 0] = cy * cp
+        rot[b, 0, 0, 1] = cy * sp * sr - sy * cr
+        rot[b, 0, 0, 2] = cy * sp * cr + sy * sr
+        rot[b, 0, 1, 0] = sy * cp
+        rot[b, 0, 1, 1] = sy * sp * sr + cy * cr
+        rot[b, 0, 1, 2] = sy * sp * cr - cy * sr
+        rot[b, 0, 2, 0] = -sp
+        rot[b, 0, 2, 1] = cp * sr
+        rot[b, 0, 2, 2] = cp * cr
+        for k in range(1, parent.shape[0]):
+            m = parent[k]
+            for i in range(3):
+                acc = 0.0
+                for j in range(3):
+                    acc += rot[b, m, i, j] * body_pos[k, j]
+                pos[b, k, i] = pos[b, m, i] + acc
+                for j in range(3):
+                    acc = 0.0
+                    for n in range(3):
+                        acc += rot[b, m, i, n] * body_rot[k, n, j]
+                    local[i, j] = acc
+            kind = joint_kind[k]
+            if kind == hinge:
+                x, y, z = joint_axis[k, 0], joint_axis[k, 1], joint_axis[k, 2]
+                angle = q[b, 6 + joint_index[k]]
+                c, s = math.cos(angle), math.sin(angle)
+                t = 1.0 - c
+                joint[0, 0] = c + x * x * t
+                joint[0, 1] = x * y * t - z * s
+                joint[0, 2] = x * z * t + y * s
+                joint[1, 0] = y * x * t + z * s
+                joint[1, 1] = c + y * y * t
+                joint[1, 2] = y * z * t - x * s
+                joint[2, 0] = z * x * t - y * s
+                joint[2, 1] = z * y * t + x * s
+                joint[2, 2] = c + z * z * t
+                for i in range(3):
+                    for j in range(3):
+                        acc = 0.0
+                        for n in range(3):
+                            acc += local[i, n] * joint[n, j]
+                        rot[b, k, i, j] = acc
+            else:
+                for i in range(3):
+                    for j in range(3):
+                        rot[b, k, i, j] = local[i, j]
+                if kind == slide:
+                    travel = q[b, 6 + joint_index[k]]
+                    for i in range(3):
+                        acc = 0.0
+                        for j in range(3):
+                            acc += local[i, j] * joint_axis[k, j] * travel
+                        pos[b, k, i] += acc
 
 
 CHUNK = 2048

@@ -29,6 +29,14 @@ from manta.plan.refine_params import Ablation, RefinementParams
 N_ACTIVE = 3
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (broadcast): np.cross's formula without its axis handling,
+    which costs more than the products on the planner's small batches."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
 @dataclass(frozen=True)
 class Forward:
     """One batched forward pass: what every gradient needs."""
@@ -110,17 +118,17 @@ class ArmModel:
         g = np.zeros((len(fw.q), N_ACTIVE))
         for j in range(N_ACTIVE):
             rel = fw.centres - fw.joint_origin[:, j, None, :]
-            moment = np.cross(rel, g_centres) * self.moves[j][None, :, None]
+            moment = cross3(rel, g_centres) * self.moves[j][None, :, None]
             g[:, j] = np.einsum("bi,bi->b", fw.joint_axis[:, j], moment.sum(axis=1))
             if g_tool is not None:
                 r = fw.tool - fw.joint_origin[:, j]
-                g[:, j] += np.einsum("bi,bi->b", fw.joint_axis[:, j], np.cross(r, g_tool))
+                g[:, j] += np.einsum("bi,bi->b", fw.joint_axis[:, j], cross3(r, g_tool))
         return g
 
     def jacobian(self, fw: Forward) -> np.ndarray:
         """Translational tool Jacobian on q1..q3, (B, 3, 3)."""
         r = fw.tool[:, None, :] - fw.joint_origin
-        return np.swapaxes(np.cross(fw.joint_axis, r), 1, 2)
+        return np.swapaxes(cross3(fw.joint_axis, r), 1, 2)
 
     def jacobian_derivative(self, fw: Forward, jac: np.ndarray) -> np.ndarray:
         """dJ/dq_j (B, 3(j), 3, 3): column i is a_j x J_i for j <= i, a_i x J_j for j > i."""
@@ -129,9 +137,9 @@ class ArmModel:
         for j in range(N_ACTIVE):
             for i in range(N_ACTIVE):
                 if j <= i:
-                    out[:, j, :, i] = np.cross(fw.joint_axis[:, j], cols[:, i])
+                    out[:, j, :, i] = cross3(fw.joint_axis[:, j], cols[:, i])
                 else:
-                    out[:, j, :, i] = np.cross(fw.joint_axis[:, i], cols[:, j])
+                    out[:, j, :, i] = cross3(fw.joint_axis[:, i], cols[:, j])
         return out
 
 

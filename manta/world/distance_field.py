@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from manta.world.map import Map
@@ -238,43 +239,69 @@ class DistanceField:
         return val, grad
 
     def _lookup(self, p: np.ndarray, with_gradient: bool):
-        u = (p - self.grid.origin) * self._inv_h
-        upper = np.asarray(self.grid.shape) - 1
-        inside = np.all((u >= 0.0) & (u <= upper), axis=1)
-        cell = np.minimum(np.floor(u), upper - 1)
-        np.maximum(cell, 0.0, out=cell)
-        t = u - cell
-        i = cell.astype(np.intp)
-        base = i[:, 0] * self._strides[0] + i[:, 1] * self._strides[1] + i[:, 2]
-        # (8, N): one contiguous row per corner keeps the arithmetic below on unit strides.
-        c = self._flat.take(base[None, :] + self._corner_offsets[:, None])
-        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-        # Reduce along z, then y, then x (corner bit order of _CORNERS).
-        dz00, dz01, dz10, dz11 = c[1] - c[0], c[3] - c[2], c[5] - c[4], c[7] - c[6]
-        c00 = c[0] + tz * dz00
-        c01 = c[2] + tz * dz01
-        c10 = c[4] + tz * dz10
-        c11 = c[6] + tz * dz11
-        dy0, dy1 = c01 - c00, c11 - c10
-        c0 = c00 + ty * dy0
-        c1 = c10 + ty * dy1
-        dx = c1 - c0
-        val = c0 + tx * dx
-        grad = None
-        if with_gradient:
-            grad = np.empty_like(p)
-            grad[:, 0] = dx * self._inv_h
-            grad[:, 1] = (dy0 + tx * (dy1 - dy0)) * self._inv_h
-            dz0 = dz00 + ty * (dz01 - dz00)
-            dz1 = dz10 + ty * (dz11 - dz10)
-            grad[:, 2] = (dz0 + tx * (dz1 - dz0)) * self._inv_h
+        val = np.empty(len(p))
+        grad = np.empty_like(p) if with_gradient else np.empty((0, 3))
+        inside = _trilinear(
+            np.ascontiguousarray(p),
+            self.values,
+            np.asarray(self.grid.origin, dtype=np.float64),
+            self._inv_h,
+            with_gradient,
+            val,
+            grad,
+        )
         if not inside.all():
             out = ~inside
             v_out, g_out = _outside_bounds_value(p[out], self.map.bounds)
             val[out] = v_out
             if with_gradient:
                 grad[out] = g_out
-        return val, grad
+        return val, (grad if with_gradient else None)
+
+
+@numba.njit(cache=True)
+def _trilinear(p, values, origin, inv_h, with_gradient, val, grad):
+    """Trilinear d_c at points inside the grid (and its exact gradient): the interpolant of
+    the 8 corner nodes, reduced along z, then y, then x (``_CORNERS`` bit order). Returns
+    which points lie inside; the others are left for the analytic outside distance."""
+    nx, ny, nz = values.shape
+    inside = np.empty(p.shape[0], dtype=np.bool_)
+    for n in range(p.shape[0]):
+        ux = (p[n, 0] - origin[0]) * inv_h
+        uy = (p[n, 1] - origin[1]) * inv_h
+        uz = (p[n, 2] - origin[2]) * inv_h
+        inside[n] = (
+            ux >= 0.0 and uy >= 0.0 and uz >= 0.0 and ux <= nx - 1 and uy <= ny - 1 and uz <= nz - 1
+        )
+        ix = max(min(math.floor(ux), nx - 2), 0)
+        iy = max(min(math.floor(uy), ny - 2), 0)
+        iz = max(min(math.floor(uz), nz - 2), 0)
+        tx, ty, tz = ux - ix, uy - iy, uz - iz
+        c0 = values[ix, iy, iz]
+        c1 = values[ix, iy, iz + 1]
+        c2 = values[ix, iy + 1, iz]
+        c3 = values[ix, iy + 1, iz + 1]
+        c4 = values[ix + 1, iy, iz]
+        c5 = values[ix + 1, iy, iz + 1]
+        c6 = values[ix + 1, iy + 1, iz]
+        c7 = values[ix + 1, iy + 1, iz + 1]
+        dz00, dz01, dz10, dz11 = c1 - c0, c3 - c2, c5 - c4, c7 - c6
+        c00 = c0 + tz * dz00
+        c01 = c2 + tz * dz01
+        c10 = c4 + tz * dz10
+        c11 = c6 + tz * dz11
+        dy0, dy1 = c01 - c00, c11 - c10
+        e0 = c00 + ty * dy0
+        e1 = c10 + ty * dy1
+        dx = e1 - e0
+        val[n] = e0 + tx * dx
+        if with_gradient:
+            grad[n, 0] = dx * inv_h
+            grad[n, 1] = (dy0 + tx * (dy1 - dy0)) * inv_h
+            dz0 = dz00 + ty * (dz01 - dz00)
+            dz1 = dz10 + ty * (dz11 - dz10)
+            grad[n, 2] = (dz0 + tx * (dz1 - dz0)) * inv_h
+    return inside
 
 
 def _fill_d0(d0: np.ndarray, map_: Map, grid: Grid, region, truncation: float) -> None:
