@@ -479,6 +479,7 @@ class ArmingAuthority:
         self.was_armed = False
         self.armed_at = 0.0
         self.disarm_requested_at = -math.inf
+        self.link_lost_at = -math.inf
         self.refused_count = 0
 
     def request_arm(self, mode: str | None = None) -> None:
@@ -496,6 +497,26 @@ class ArmingAuthority:
             self.wanted = False
             self.pending = None
             self.disarm_requested_at = time.monotonic()
+
+    def observe(self, armed: bool, link_up: bool = True) -> None:
+        """A HEARTBEAT's arm state, at once (on the link thread)."""
+        with self.lock:
+            self._observe(time.monotonic(), armed, link_up)
+
+    def link_lost(self) -> None:
+        """The link went down. A request whose arm was already sent is dropped: whether it
+        armed, and was disarmed since, cannot be known; only a new request arms."""
+        with self.lock:
+            if self.wanted and self.pending is not None and self.pending[0] == "arm":
+                self.wanted = False
+                self.pending = None
+                self._set("disarmed", "MAVLink link lost while arming")
+                self._log(
+                    logging.WARNING,
+                    "arm request dropped: the link went down after the arm was sent; "
+                    "it stays disarmed until a new ARM request",
+                )
+            self.link_lost_at = time.monotonic()
 
     def _set(self, state: str, detail: str) -> None:
         self.state, self.detail = state, detail
@@ -515,8 +536,8 @@ class ArmingAuthority:
     def poll(self, armed: bool, mode: str, link_up: bool, not_ready: str) -> None:
         now = time.monotonic()
         with self.lock:
-            self._observe(now, armed, link_up)
-            if not self.wanted or armed:
+            # Arm transitions come from the HEARTBEATs themselves (observe), not from here.
+            if not self.wanted or armed or self.was_armed:
                 return
             if not link_up:
                 self._set("waiting", "MAVLink link down")
@@ -589,8 +610,8 @@ class ArmingAuthority:
             if not reason:
                 if self.disarm_requested_at >= self.armed_at:
                     reason = "operator DISARM request"
-                elif not link_up:
-                    reason = "MAVLink link lost"
+                elif not link_up or self.link_lost_at >= self.armed_at:
+                    reason = "disarmed while the MAVLink link was down"
                 else:
                     reason = "disarmed by the autopilot or another GCS"
             self.failsafe = reason
@@ -613,11 +634,14 @@ def claim_key(vehicle: str, zid: str = "*") -> str:
     return f"manta/{vehicle}/claim/controller/{zid}"
 
 
-def take_claim(service: Service, settle_s: float = 0.3, timeout_s: float = 1.0):
+def take_claim(
+    service: Service, look_s: float = 2.0, settle_s: float = 0.3, timeout_s: float = 0.5
+):
     """Declare this controller the vehicle's only one; ClaimRefused naming the holder.
 
-    Checked before declaring, and again once declared (two starting at once: the
-    lower Zenoh id keeps it, the other refuses).
+    Checked before declaring, with liveliness gets for ``look_s`` (peers find each
+    other by gossip within about a second of joining), and again once declared (two
+    starting at once: the lower Zenoh id keeps it, the other refuses).
     """
     vehicle = service.keys.vehicle
     liveliness = service.session.liveliness()
@@ -626,7 +650,11 @@ def take_claim(service: Service, settle_s: float = 0.3, timeout_s: float = 1.0):
         replies = liveliness.get(claim_key(vehicle), timeout=timeout_s)
         return sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None)
 
+    deadline = time.monotonic() + look_s
     held = holders()
+    while not held and time.monotonic() < deadline:
+        time.sleep(0.25)
+        held = holders()
     if held:
         raise ClaimRefused(
             f"vehicle {vehicle!r} already has a controller (claim {claim_key(vehicle)} held "
@@ -731,6 +759,7 @@ class Controller:
 
     def _on_link_down(self) -> None:
         self.telemetry.forget()
+        self.authority.link_lost()
         self._intervals_requested = False  # ask again on the next connection
 
     def _on_message(self, message) -> None:
@@ -742,6 +771,12 @@ class Controller:
         self.telemetry.update(message)
         if kind == "ATTITUDE":
             self.step()
+        elif kind == "HEARTBEAT" and message.get_srcSystem() == self.link.target_system:
+            if (
+                message.type != _MAV.MAV_TYPE_GCS
+                and message.autopilot != _MAV.MAV_AUTOPILOT_INVALID
+            ):
+                self.authority.observe(bool(message.base_mode & _MAV.MAV_MODE_FLAG_SAFETY_ARMED))
 
     def _send_command(self, command: int, *params: float) -> bool:
         """COMMAND_LONG to the autopilot (7 params, zero-padded); False if the link is down."""

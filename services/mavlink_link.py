@@ -192,6 +192,8 @@ class MavlinkLink:
         self.last_received = 0.0
         self.connects = 0
         self.drops = 0
+        self.down_since = 0.0
+        self._heard = False
         self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
 
     def start(self) -> MavlinkLink:
@@ -247,14 +249,17 @@ class MavlinkLink:
     def _close(self, why: str) -> None:
         with self.send_lock:
             conn, self.conn = self.conn, None
-        if self.on_down is not None:
-            self.on_down()
         if conn is not None:
             try:
                 conn.close()
             except OSError:
                 pass
+        if self._heard:  # it was up: say so once per outage, not per failed try
+            self._heard = False
+            self.down_since = time.monotonic()
             self._log(logging.WARNING, f"MAVLink link {self.url} down ({why}); reconnecting")
+            if self.on_down is not None:
+                self.on_down()
 
     def _run(self) -> None:
         if self.on_thread_start is not None:
@@ -270,14 +275,18 @@ class MavlinkLink:
                     self._closing.wait(backoff)
                     backoff = min(backoff * 2.0, 2.0)
                     continue
-                backoff = 0.2
                 with self.send_lock:
                     self.conn = conn
                 self.connects += 1
                 self.connected_at = time.monotonic()
-                if self.connects > 1:
-                    self._log(logging.INFO, f"MAVLink link {self.url} reconnected")
             self._read_once()
+            if self.conn is None and not self._heard:
+                # Closed before the autopilot said anything (a relay that accepts and
+                # drops, a port not served yet): wait before the next try.
+                self._closing.wait(backoff)
+                backoff = min(backoff * 2.0, 2.0)
+            elif self._heard:
+                backoff = 0.2
 
     def _read_once(self) -> None:
         conn = self.conn
@@ -300,6 +309,13 @@ class MavlinkLink:
         if message.get_type() == "BAD_DATA":
             return
         self.last_received = now
+        if not self._heard:
+            self._heard = True
+            if self.down_since:
+                self._log(
+                    logging.INFO,
+                    f"MAVLink link {self.url} reconnected after {now - self.down_since:.1f} s",
+                )
         if message.get_type() == "HEARTBEAT" and message.type != MAV.MAV_TYPE_GCS:
             self.target_system = message.get_srcSystem() or 1
         self.on_message(message)
