@@ -1,8 +1,8 @@
 """Layer-1 route repair from the held state (paper eqs. direct_repair_filter,
 branch_aware_repair).
 
-Direct: Extract(r_c, r_g*) on the updated lattice, accepted only if it makes forward
-progress,
+Direct: Extract(r_c, r_g*) on the updated lattice, searched inside the forward half-space
+and accepted only if it makes forward progress,
 
     min_{r in C} (p(r) - p_c)^T e_cg >= -delta_back,   e_cg = (p_g* - p_c) / ||p_g* - p_c||.
 
@@ -92,6 +92,7 @@ class RouteRepairSearch:
         self.passage, self.params = passage, params
         lattice = clearance.lattice
         positions = lattice.positions().reshape(-1, 3)
+        self._positions, self._shape = positions, lattice.shape
         risky = (field.risk(positions) >= params.sigma_g).reshape(lattice.shape)
         self.valid = clearance.valid(passage.delta_b) & ~risky[..., None]
         self.body = clearance.body
@@ -121,10 +122,10 @@ class RouteRepairSearch:
         cost = self.passage.terminal_weight * (sigma - sigma.min()) if len(cands) else sigma
         return self.basin.indices[cands], np.asarray(cost, dtype=float), cands
 
-    def extract(self, start_index, goals, goal_cost=None):
+    def extract(self, start_index, goals, goal_cost=None, valid=None):
         res = astar_search(
             self.clearance.phi,
-            self.valid,
+            self.valid if valid is None else valid,
             start_index,
             goals,
             self.clearance.lattice.resolution,
@@ -156,9 +157,21 @@ class RouteRepairSearch:
         goals, cost, cands = self._goals()
         if len(goals) == 0:
             return Rejection("direct", None, "no terminal candidate is in the updated L")
-        res = self.extract(start, goals, cost)
+        # Extract inside the forward half-space {(p - p_c).e_cg >= -delta_back}: every path
+        # found there passes the filter, and one is found whenever any forward corridor
+        # exists (the unconstrained optimum may go back round while a forward one exists)
+        p_c = np.asarray(r_c, dtype=float)[:3]
+        e = self.basin.terminal_states[self.terminal][:3] - p_c
+        e /= max(float(np.linalg.norm(e)), 1e-9)
+        ahead = (self._positions - p_c) @ e >= -self.params.delta_back
+        res = self.extract(start, goals, cost, self.valid & ahead.reshape(self._shape)[..., None])
         if not res.found:
-            return Rejection("direct", None, "no lattice path to a terminal candidate")
+            return Rejection(
+                "direct",
+                None,
+                "backward only: no lattice path to a terminal candidate keeps "
+                f"(p - p_c).e_cg >= -delta_back = {-self.params.delta_back} m",
+            )
         terminal = int(cands[res.goal_slot])
         corridor = self._corridor(res.path, res.cost, terminal)
         p_goal = self.basin.terminal_states[self.terminal][:3]
