@@ -116,6 +116,10 @@ class TcpServer(Transport):
 
     def poll(self, timeout: float = 0.0) -> list[tuple[Link, bytes]]:
         received = []
+        # A link a failed send closed still holds its fd's selector entry: drop it before
+        # accepting, or a new client given the same fd number cannot be registered.
+        for link in [link for link in self._links if link.closed]:
+            self._drop(link)
         for key, _ in self.selector.select(timeout):
             if key.data is None:
                 try:

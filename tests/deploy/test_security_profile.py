@@ -335,3 +335,32 @@ def test_across_two_hosts_an_unauthenticated_peer_can_neither_command_nor_stop(t
             except subprocess.TimeoutExpired:
                 router.kill()
                 router.wait(timeout=5)
+
+
+def _unit(path: Path) -> dict[str, list[str]]:
+    entries: dict[str, list[str]] = {}
+    for line in path.read_text().splitlines():
+        if "=" in line and not line.lstrip().startswith(("#", "[")):
+            key, value = line.split("=", 1)
+            entries.setdefault(key.strip(), []).append(value.strip())
+    return entries
+
+
+@pytest.mark.parametrize("name", ["manta-router.service", "manta-vehicle.service"])
+def test_units_run_unprivileged_and_sandboxed(name):
+    unit = _unit(ROOT / "deploy" / "systemd" / name)
+    assert unit["User"] == ["manta"] and unit["Group"] == ["manta"]
+    for key, value in (("NoNewPrivileges", "yes"), ("ProtectSystem", "strict"),
+                       ("ProtectHome", "yes"), ("PrivateTmp", "yes"),
+                       ("CapabilityBoundingSet", "")):  # fmt: skip
+        assert unit.get(key) == [value], (name, key, unit.get(key))
+    sysusers = (ROOT / "deploy" / "systemd" / "manta.sysusers.conf").read_text()
+    assert any(line.split()[:2] == ["u", "manta"] for line in sysusers.splitlines())
+
+
+def test_the_plain_router_listens_on_loopback_and_the_tether_address_only():
+    config = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh" / "router.json5"))
+    endpoints = json.loads(config.get_json("listen/endpoints"))
+    assert endpoints == ["tcp/127.0.0.1:7447", "tcp/192.168.2.2:7447"]
+    drop_in = SECURITY / "systemd" / "manta-router.service.d" / "secure.conf"
+    assert "router-mtls.json5" in _unit(drop_in)["ExecStart"][-1]

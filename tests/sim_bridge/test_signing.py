@@ -299,3 +299,23 @@ def test_the_controller_with_the_key_drives_the_vehicle_a_foreign_client_cannot(
     finally:
         hub.close()
     assert server.endpoint.signing.accepted["ok"] > 100  # its commands were signed ones
+
+
+def test_keygen_and_setup_provision_the_vehicle_from_the_command_line(served, tmp_path, capsys):
+    server, connect = served
+    key_file = tmp_path / "mavlink.key"
+    assert signing.main(["keygen", str(key_file)]) == 0
+    assert key_file.stat().st_mode & 0o777 == 0o600 and len(key_file.read_bytes()) == 32
+    assert signing.main(["keygen", str(key_file)]) == 2  # never overwrites a key
+    url = f"tcp:127.0.0.1:{server.port}"
+    assert signing.main(["setup", "--mavlink", url, "--key", str(key_file)]) == 0
+    assert "signs with the new key" in capsys.readouterr().out
+    assert server.endpoint.signing.key == key_file.read_bytes()
+    # Changing it needs the current key: an unsigned request is dropped, so no proof comes.
+    other = tmp_path / "other.key"
+    assert signing.main(["keygen", str(other)]) == 0
+    args = ["setup", "--mavlink", url, "--key", str(other), "--timeout", "2"]
+    assert signing.main(args) == 1
+    assert server.endpoint.signing.key == key_file.read_bytes()
+    assert signing.main([*args, "--current-key", str(key_file)]) == 0
+    assert server.endpoint.signing.key == other.read_bytes()
