@@ -17,7 +17,7 @@ import numpy as np
 
 from manta import msgs
 from manta.model.frames import quat_wxyz_to_matrix
-from manta.world.map import Map
+from manta.world.map import Map, RiskRegion
 from manta.world.primitives import Aabb, Box, Capsule, Cylinder, Sphere
 
 __all__ = [
@@ -151,6 +151,10 @@ def map_to_msg(world_map: Map, name: str = "") -> msgs.Map:
         bounds_max=vec3(world_map.bounds.hi),
     )
     out.primitives.extend(primitive_to_msg(p) for p in world_map.primitives)
+    out.risks.extend(
+        msgs.RiskRegion(name=r.name, bounds_min=vec3(r.lo), bounds_max=vec3(r.hi), sigma=r.sigma)
+        for r in world_map.risks
+    )
     return out
 
 
@@ -166,8 +170,21 @@ def map_from_msg(message: msgs.Map) -> Map:
             f"map.bounds_min {lo.tolist()} must lie below map.bounds_max {hi.tolist()} "
             "on every axis (finite, m)"
         )
+    risks = []
+    for i, r in enumerate(message.risks):
+        try:
+            risks.append(
+                RiskRegion(r.name, array3(r.bounds_min), array3(r.bounds_max), float(r.sigma))
+            )
+        except ValueError as exc:
+            raise ValueError(f"map.risks[{i}]: {exc}") from None
+    if len({r.name for r in risks}) != len(risks):
+        raise ValueError("map.risks names must be unique")
     return Map(
-        bounds=Aabb(tuple(lo), tuple(hi)), primitives=primitives, version=int(message.version)
+        bounds=Aabb(tuple(lo), tuple(hi)),
+        primitives=primitives,
+        version=int(message.version),
+        risks=tuple(risks),
     )
 
 
@@ -228,3 +245,28 @@ def scene_of_map(world_map: Map, stamp_ns: int) -> msgs.SceneUpdate:
         shape.pose.orientation.z, shape.pose.orientation.w = z, w
         shape.color.r, shape.color.g, shape.color.b, shape.color.a = 0.55, 0.5, 0.45, 0.6
     return update
+
+
+def monitor_decision_to_msg(decision, plan_id: int, repaired_plan_id: int = 0):
+    """A ``manta.monitor.MonitorDecision`` as its message (duck-typed: this module stays
+    below the algorithm layers)."""
+    kind = msgs.MonitorDecision.Kind.Value(decision.decision.name)
+    out = msgs.MonitorDecision(
+        plan_id=int(plan_id),
+        map_version=int(decision.map_version),
+        decision=kind,
+        closest_index=int(decision.k_c),
+        chi=float("nan") if decision.chi is None else float(decision.chi),
+        reason=decision.reason,
+        repaired_plan_id=int(repaired_plan_id),
+    )
+    if decision.hold is not None:
+        out.hold_position.CopyFrom(vec3(decision.hold.base[:3]))
+        out.hold_yaw = float(decision.hold.base[3])
+    if decision.recovery is not None:
+        out.recovery_arm.extend(np.asarray(decision.recovery.arm, dtype=float).ravel().tolist())
+    out.invalid_edges.extend(int(e) for e in decision.invalid_edges)
+    out.unknown_edges.extend(int(e) for e in decision.unknown_edges)
+    for stage, seconds in decision.timings.items():
+        out.stage_times_s[stage] = float(seconds)
+    return out

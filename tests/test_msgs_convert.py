@@ -21,7 +21,7 @@ from manta.msgs_convert import (
     vec3,
     yaw_of,
 )
-from manta.world.map import Map
+from manta.world.map import Map, RiskRegion
 from manta.world.primitives import Aabb, Box, Capsule, Cylinder, Sphere
 
 
@@ -128,3 +128,18 @@ def test_yaw_of_reads_the_heading_of_a_yawed_quaternion():
     half = 0.5 * 2.5
     q = msgs.Quaternion(w=math.cos(half), z=math.sin(half))
     assert yaw_of(q) == pytest.approx(2.5)
+
+
+def test_risk_regions_round_trip_through_the_map_message():
+    world = Map(
+        Aabb((0, 0, 0), (4, 4, 4)),
+        (Sphere("rock", (1, 1, 1), 0.3),),
+        2,
+        (RiskRegion("silt", (1.0, 1.0, 0.0), (2.0, 3.0, 4.0), 0.2),),
+    )
+    back = map_from_msg(msgs.Map.FromString(map_to_msg(world).SerializeToString()))
+    assert back == world
+    bad = map_to_msg(world)
+    bad.risks[0].sigma = -1.0
+    with pytest.raises(ValueError, match=r"map.risks\[0\]"):
+        map_from_msg(bad)

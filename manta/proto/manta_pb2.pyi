@@ -249,18 +249,32 @@ class Primitive(_message.Message):
     def __init__(self, kind: _Optional[_Union[Primitive.Kind, str]] = ..., name: _Optional[str] = ..., center: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ..., half_extents: _Optional[_Union[Vector3, _Mapping]] = ..., radius: _Optional[float] = ..., half_length: _Optional[float] = ...) -> None: ...
 
 class Map(_message.Message):
-    __slots__ = ("version", "name", "bounds_min", "bounds_max", "primitives")
+    __slots__ = ("version", "name", "bounds_min", "bounds_max", "primitives", "risks")
     VERSION_FIELD_NUMBER: _ClassVar[int]
     NAME_FIELD_NUMBER: _ClassVar[int]
     BOUNDS_MIN_FIELD_NUMBER: _ClassVar[int]
     BOUNDS_MAX_FIELD_NUMBER: _ClassVar[int]
     PRIMITIVES_FIELD_NUMBER: _ClassVar[int]
+    RISKS_FIELD_NUMBER: _ClassVar[int]
     version: int
     name: str
     bounds_min: Vector3
     bounds_max: Vector3
     primitives: _containers.RepeatedCompositeFieldContainer[Primitive]
-    def __init__(self, version: _Optional[int] = ..., name: _Optional[str] = ..., bounds_min: _Optional[_Union[Vector3, _Mapping]] = ..., bounds_max: _Optional[_Union[Vector3, _Mapping]] = ..., primitives: _Optional[_Iterable[_Union[Primitive, _Mapping]]] = ...) -> None: ...
+    risks: _containers.RepeatedCompositeFieldContainer[RiskRegion]
+    def __init__(self, version: _Optional[int] = ..., name: _Optional[str] = ..., bounds_min: _Optional[_Union[Vector3, _Mapping]] = ..., bounds_max: _Optional[_Union[Vector3, _Mapping]] = ..., primitives: _Optional[_Iterable[_Union[Primitive, _Mapping]]] = ..., risks: _Optional[_Iterable[_Union[RiskRegion, _Mapping]]] = ...) -> None: ...
+
+class RiskRegion(_message.Message):
+    __slots__ = ("name", "bounds_min", "bounds_max", "sigma")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    BOUNDS_MIN_FIELD_NUMBER: _ClassVar[int]
+    BOUNDS_MAX_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    bounds_min: Vector3
+    bounds_max: Vector3
+    sigma: float
+    def __init__(self, name: _Optional[str] = ..., bounds_min: _Optional[_Union[Vector3, _Mapping]] = ..., bounds_max: _Optional[_Union[Vector3, _Mapping]] = ..., sigma: _Optional[float] = ...) -> None: ...
 
 class MapUpdate(_message.Message):
     __slots__ = ("header", "map", "changed_min", "changed_max")
@@ -343,6 +357,57 @@ class MonitorStatus(_message.Message):
     distance_to_plan: float
     verdict: MonitorStatus.Verdict
     def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., plan_id: _Optional[int] = ..., plan_map_version: _Optional[int] = ..., map_version: _Optional[int] = ..., closest_index: _Optional[int] = ..., distance_to_plan: _Optional[float] = ..., verdict: _Optional[_Union[MonitorStatus.Verdict, str]] = ...) -> None: ...
+
+class MonitorDecision(_message.Message):
+    __slots__ = ("header", "plan_id", "map_version", "decision", "closest_index", "chi", "reason", "hold_position", "hold_yaw", "recovery_arm", "invalid_edges", "unknown_edges", "repaired_plan_id", "stage_times_s")
+    class Kind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+        __slots__ = ()
+        RETAINED_NO_INTERSECTION: _ClassVar[MonitorDecision.Kind]
+        RETAINED_SUFFIX_CLEAR: _ClassVar[MonitorDecision.Kind]
+        REPAIRED_DIRECT: _ClassVar[MonitorDecision.Kind]
+        REPAIRED_BRANCH: _ClassVar[MonitorDecision.Kind]
+        SAFE_HOLD: _ClassVar[MonitorDecision.Kind]
+    RETAINED_NO_INTERSECTION: MonitorDecision.Kind
+    RETAINED_SUFFIX_CLEAR: MonitorDecision.Kind
+    REPAIRED_DIRECT: MonitorDecision.Kind
+    REPAIRED_BRANCH: MonitorDecision.Kind
+    SAFE_HOLD: MonitorDecision.Kind
+    class StageTimesSEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    PLAN_ID_FIELD_NUMBER: _ClassVar[int]
+    MAP_VERSION_FIELD_NUMBER: _ClassVar[int]
+    DECISION_FIELD_NUMBER: _ClassVar[int]
+    CLOSEST_INDEX_FIELD_NUMBER: _ClassVar[int]
+    CHI_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    HOLD_POSITION_FIELD_NUMBER: _ClassVar[int]
+    HOLD_YAW_FIELD_NUMBER: _ClassVar[int]
+    RECOVERY_ARM_FIELD_NUMBER: _ClassVar[int]
+    INVALID_EDGES_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_EDGES_FIELD_NUMBER: _ClassVar[int]
+    REPAIRED_PLAN_ID_FIELD_NUMBER: _ClassVar[int]
+    STAGE_TIMES_S_FIELD_NUMBER: _ClassVar[int]
+    header: Header
+    plan_id: int
+    map_version: int
+    decision: MonitorDecision.Kind
+    closest_index: int
+    chi: float
+    reason: str
+    hold_position: Vector3
+    hold_yaw: float
+    recovery_arm: _containers.RepeatedScalarFieldContainer[float]
+    invalid_edges: _containers.RepeatedScalarFieldContainer[int]
+    unknown_edges: _containers.RepeatedScalarFieldContainer[int]
+    repaired_plan_id: int
+    stage_times_s: _containers.ScalarMap[str, float]
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., plan_id: _Optional[int] = ..., map_version: _Optional[int] = ..., decision: _Optional[_Union[MonitorDecision.Kind, str]] = ..., closest_index: _Optional[int] = ..., chi: _Optional[float] = ..., reason: _Optional[str] = ..., hold_position: _Optional[_Union[Vector3, _Mapping]] = ..., hold_yaw: _Optional[float] = ..., recovery_arm: _Optional[_Iterable[float]] = ..., invalid_edges: _Optional[_Iterable[int]] = ..., unknown_edges: _Optional[_Iterable[int]] = ..., repaired_plan_id: _Optional[int] = ..., stage_times_s: _Optional[_Mapping[str, float]] = ...) -> None: ...
 
 class Policy(_message.Message):
     __slots__ = ("header", "policy_id", "kind", "parameters")

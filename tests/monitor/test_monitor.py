@@ -219,3 +219,20 @@ def test_bad_input_gets_a_typed_error_naming_it(e2):
         monitor.on_map_update(MapUpdate(remove=("nope",)), base, arm)
     # a rejected update changed nothing
     assert monitor.map.version == 0 and monitor.plan is plan
+
+
+def test_a_decision_crosses_the_wire_as_its_message(e2):
+    from manta import msgs
+    from manta.msgs_convert import monitor_decision_to_msg
+
+    monitor, base, arm = _monitor(e2, 0.97)
+    target = e2[3].base[-1, :3] + np.array([0.0, 0.0, -0.45])
+    decision = monitor.on_map_update(MapUpdate(add=(Sphere("silt", target, 0.2),)), base, arm)
+    wire = msgs.MonitorDecision.FromString(
+        monitor_decision_to_msg(decision, 7, 8).SerializeToString()
+    )
+    assert msgs.MonitorDecision.Kind.Name(wire.decision) == decision.decision.name
+    assert wire.plan_id == 7 and wire.map_version == 1 and wire.closest_index == decision.k_c
+    assert np.asarray(wire.recovery_arm).reshape(-1, 5) == pytest.approx(decision.recovery.arm)
+    assert wire.hold_yaw == pytest.approx(decision.hold.base[3])
+    assert wire.stage_times_s["decision"] == pytest.approx(decision.timings["decision"])

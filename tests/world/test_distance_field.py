@@ -3,7 +3,7 @@ import pytest
 from scipy.ndimage import map_coordinates
 
 from manta.world.distance_field import DistanceField, DistanceFieldConfig, Grid
-from manta.world.map import Map, MapUpdate
+from manta.world.map import Map, MapUpdate, RiskRegion
 from manta.world.primitives import Aabb, Box, Capsule, Cylinder, Sphere
 
 BOUNDS = Aabb((0.0, -3.0, 0.0), (12.0, 3.0, 4.0))
@@ -201,3 +201,30 @@ def test_grid_for_bounds_not_a_multiple_of_the_voxel_covers_them():
     g = Grid.for_bounds(Aabb((0, 0, 0), (1.0, 0.5, 0.3)), VOXEL)
     assert np.all(g.upper >= np.array([1.0, 0.5, 0.3]) - 1e-12)
     assert np.all(g.upper - VOXEL < np.array([1.0, 0.5, 0.3]))
+
+
+def test_a_risk_region_lowers_the_conservative_field_by_beta_sigma_inside_it(field):
+    risk = RiskRegion("silt", (4.0, -1.0, 1.0), (5.0, 1.0, 3.0), 0.3)
+    new_map, affected = field.map.apply(MapUpdate(add_risks=(risk,)))
+    risky = DistanceField.build(new_map)
+    inside = np.array([[4.5, 0.0, 2.0], [4.2, 0.5, 1.5]])
+    outside = np.array([[8.0, 0.0, 2.0]])
+    assert np.allclose(risky.value(inside), field.value(inside) - 0.3)
+    assert np.allclose(risky.value(outside), field.value(outside))
+    assert np.allclose(risky.risk(inside), 0.3) and risky.risk(outside)[0] == 0.0
+
+
+def test_incremental_risk_updates_equal_full_rebuilds(field):
+    risk = RiskRegion("silt", (4.0, -1.0, 1.0), (5.0, 1.0, 3.0), 0.3)
+    current = field
+    for update in (
+        MapUpdate(add_risks=(risk,)),
+        MapUpdate(add_risks=(RiskRegion("cloud", (1.0, 1.0, 0.5), (2.0, 2.0, 1.5), 0.1),)),
+        MapUpdate(remove_risks=("silt",)),
+        MapUpdate(remove_risks=("cloud",)),
+    ):
+        new_map, affected = current.map.apply(update)
+        current = current.update(new_map, affected)
+        rebuilt = DistanceField.build(new_map)
+        assert np.array_equal(current.values, rebuilt.values)
+    assert current.sigma is None and np.array_equal(current.values, field.values)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from manta.world.map import Map, MapUpdate
+from manta.world.map import Map, MapUpdate, RiskRegion
 from manta.world.primitives import Aabb, Box, Capsule, Cylinder, Sphere
 
 BOUNDS = Aabb((0.0, -3.0, 0.0), (12.0, 3.0, 4.0))
@@ -168,3 +168,31 @@ def test_map_signed_distance_counts_outside_bounds_as_occupied():
     m = Map(BOUNDS)
     d = m.signed_distance(np.array([[6.0, 0.0, 2.0], [-0.5, 0.0, 2.0], [6.0, 0.0, 4.2]]))
     np.testing.assert_allclose(d, [2.0, -0.5, -0.2])
+
+
+def test_risk_regions_round_trip_through_toml_and_apply_as_a_zone():
+    m = _map()
+    risk = RiskRegion("silt", (1.0, -1.0, 0.5), (2.0, 1.0, 1.5), 0.25)
+    new, zone = m.apply(MapUpdate(add_risks=(risk,)))
+    assert new.version == m.version + 1 and new.risks == (risk,)
+    assert zone == risk.aabb()
+    assert Map.loads(new.dumps()) == new
+    assert new.risk(np.array([[1.5, 0.0, 1.0], [5.0, 0.0, 1.0]])).tolist() == [0.25, 0.0]
+    back, zone = new.apply(MapUpdate(remove_risks=("silt",)))
+    assert back.risks == () and zone == risk.aabb()
+
+
+@pytest.mark.parametrize(
+    "build, message",
+    [
+        (lambda: RiskRegion("r", (0, 0, 0), (1, 1, 1), -0.1), "sigma = -0.1 must be in"),
+        (lambda: RiskRegion("r", (0, 0, 0), (1, 1, 1), float("nan")), "sigma = nan"),
+        (lambda: RiskRegion("r", (0, 0, float("nan")), (1, 1, 1), 0.1), "finite"),
+        (lambda: RiskRegion("r", (2, 0, 0), (1, 1, 1), 0.1), r"hi\[0\]"),
+        (lambda: _map().apply(MapUpdate(remove_risks=("nope",))), "remove_risks"),
+        (lambda: Map.loads("[bounds]\nlo=[0,0,0]\nhi=[1,1,1]\n[[risks]]\nname='a'\n"), "lo"),
+    ],
+)
+def test_malformed_risk_regions_are_named(build, message):
+    with pytest.raises(ValueError, match=message):
+        build()
