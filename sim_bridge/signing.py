@@ -289,6 +289,39 @@ class VehicleSigning:
         return self._accept_unsigned(link_id, mav, msg_id)
 
 
+class WallClockSigning(mavlink.MAVLinkSigning):
+    """pymavlink's signing state with a timestamp that never falls behind the wall clock.
+
+    pymavlink adds 1 (10 us) per signed frame; two programs sharing a stream
+    (same sysid, compid and link id) would then lock each other out: the one that
+    started later is ahead by the time between their starts. The MAVLink spec asks
+    for a timestamp that follows real time, which this gives (still strictly
+    increasing).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._timestamp = 0
+
+    @property
+    def timestamp(self) -> int:
+        return max(self._timestamp, timestamp_now())
+
+    @timestamp.setter
+    def timestamp(self, value: int) -> None:
+        self._timestamp = int(value)
+
+
+_next_link_id = [int.from_bytes(os.urandom(1), "little") % 255 + 1]
+
+
+def _client_link_id() -> int:
+    """1..255: random per process, then the next one per connection (0 is the vehicle's)."""
+    link_id = _next_link_id[0]
+    _next_link_id[0] = link_id % 255 + 1
+    return link_id
+
+
 def enable_client_signing(
     link,
     key: bytes,
@@ -301,7 +334,9 @@ def enable_client_signing(
     refused (RADIO_STATUS / RADIO excepted, as on the vehicle); the first
     refused unsigned HEARTBEAT is reported through ``logger`` (default: this
     module's logger), since it means the vehicle has no key or is not ours.
-    The timestamp starts at the wall clock (:func:`timestamp_now`).
+    The timestamp follows the wall clock (:class:`WallClockSigning`); the link
+    id is distinct for each connection of a process (random across processes),
+    so the controller and ``manta send`` on one sysid do not share a stream.
     """
     if len(key) != KEY_LENGTH:
         raise ValueError(f"a MAVLink signing key must be {KEY_LENGTH} bytes, got {len(key)}")
@@ -319,13 +354,13 @@ def enable_client_signing(
             )
         return False
 
-    link.setup_signing(
-        bytes(key),
-        sign_outgoing=True,
-        allow_unsigned_callback=allow_unsigned,
-        initial_timestamp=timestamp_now(),
-        link_id=link_id,
-    )
+    signing = WallClockSigning()
+    signing.secret_key = bytes(key)
+    signing.sign_outgoing = True
+    signing.allow_unsigned_callback = allow_unsigned
+    signing.link_id = _client_link_id() if link_id is None else int(link_id)
+    signing.timestamp = timestamp_now()
+    link.mav.signing = signing
     streams: dict = {}
     status: Counter = Counter()
     mav = link.mav

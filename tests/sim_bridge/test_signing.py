@@ -319,3 +319,24 @@ def test_keygen_and_setup_provision_the_vehicle_from_the_command_line(served, tm
     assert server.endpoint.signing.key == key_file.read_bytes()
     assert signing.main([*args, "--current-key", str(key_file)]) == 0
     assert server.endpoint.signing.key == other.read_bytes()
+
+
+def test_two_signed_programs_on_one_sysid_do_not_lock_each_other_out(served):
+    # The controller and `manta send` both speak as 255/190: separate link ids and
+    # wall-clock timestamps keep their streams apart (pymavlink alone gives both link 0
+    # and timestamps that advance 10 us per frame, so the later one would win forever).
+    server, connect = served
+    key = os.urandom(32)
+    _provision(connect(), key)
+    first = connect(key)
+    time.sleep(0.2)
+    second = connect(key)
+    assert first.mav.signing.link_id != second.mav.signing.link_id
+    for client in (first, second, first, second):
+        _gcs_beat(client)
+        client.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0
+        )
+        ack = _recv(client, "COMMAND_ACK", condition=lambda a: a.command == 512)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert _rejected(server, "replay") == 0 and _rejected(server, "old_timestamp") == 0
