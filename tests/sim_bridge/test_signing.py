@@ -340,3 +340,31 @@ def test_two_signed_programs_on_one_sysid_do_not_lock_each_other_out(served):
         ack = _recv(client, "COMMAND_ACK", condition=lambda a: a.command == 512)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert _rejected(server, "replay") == 0 and _rejected(server, "old_timestamp") == 0
+
+
+def test_manta_send_with_the_key_reads_signed_telemetry_and_refuses_a_loose_key(
+    served, tmp_path, capsys
+):
+    import numpy as np
+
+    from manta.cli import send
+    from manta.model import frames
+
+    server, connect = served
+    key = os.urandom(32)
+    server.endpoint.signing.load(key, signing.timestamp_now())
+    key_file = _write_key(tmp_path, key)
+    watcher = connect(key)
+    here = _recv(watcher, "LOCAL_POSITION_NED", timeout=10.0)
+    assert here is not None, "no signed LOCAL_POSITION_NED"
+    x, y, z = frames.ned_to_world(np.array([here.x, here.y, here.z]))
+    url = f"tcp:127.0.0.1:{server.port}"
+    argv = [f"{x:.3f}", f"{y:.3f}", f"{z:.3f}", "--mavlink", url, "--mavlink-key", str(key_file)]
+    assert send.main([*argv, "--tolerance", "0.5", "--timeout", "20"]) == 0
+    assert "arrived" in capsys.readouterr().out
+    assert server.endpoint.signing.accepted["ok"] > 0
+    key_file.chmod(0o640)
+    with pytest.raises(ValueError, match="chmod 600"):
+        send.main([*argv, "--timeout", "5"])
+    with pytest.raises(ValueError, match="give --mavlink"):
+        send.main(["0", "0", "0", "--mavlink-key", str(key_file)])
