@@ -301,6 +301,7 @@ def test_the_controller_with_the_key_drives_the_vehicle_a_foreign_client_cannot(
     assert server.endpoint.signing.accepted["ok"] > 100  # its commands were signed ones
 
 
+@pytest.mark.slow
 def test_keygen_and_setup_provision_the_vehicle_from_the_command_line(served, tmp_path, capsys):
     server, connect = served
     key_file = tmp_path / "mavlink.key"
@@ -342,6 +343,7 @@ def test_two_signed_programs_on_one_sysid_do_not_lock_each_other_out(served):
     assert _rejected(server, "replay") == 0 and _rejected(server, "old_timestamp") == 0
 
 
+@pytest.mark.slow
 def test_manta_send_with_the_key_reads_signed_telemetry_and_refuses_a_loose_key(
     served, tmp_path, capsys
 ):
