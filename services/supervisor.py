@@ -63,6 +63,8 @@ from services.session import (
 )
 
 READY_KINDS = ("liveliness", "tcp", "none")
+# A running child gets its warm standby this long after it became ready.
+STANDBY_AFTER_S = 1.0
 PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
 
 
@@ -75,7 +77,9 @@ class ServiceSpec:
     ready: "liveliness" (its token ``alive/<name>`` and a signed heartbeat),
     "tcp:HOST:PORT" (a port that accepts) or "none". heartbeat_timeout_s:
     restart after this much silence (0 turns it off); services beat every
-    0.2 s (services.session.HEARTBEAT_PERIOD_S).
+    0.2 s (services.session.HEARTBEAT_PERIOD_S). preload: modules its warm
+    standby imports beyond the command's own (what it imports lazily, e.g.
+    ``sim_bridge.simulator``), so a restart skips them.
     """
 
     name: str
@@ -85,6 +89,7 @@ class ServiceSpec:
     heartbeat_timeout_s: float = 1.2
     stop_timeout_s: float = 5.0
     env: tuple[tuple[str, str], ...] = ()
+    preload: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         check_name("service name", self.name)
@@ -138,6 +143,7 @@ class Profile:
     stable_after_s: float = 10.0
     max_starts: int = 5
     start_window_s: float = 60.0
+    standby: bool = True
     services: tuple[ServiceSpec, ...] = ()
 
     def __post_init__(self) -> None:
@@ -205,6 +211,7 @@ _PROFILE_FIELDS = {
     "stable_after_s",
     "max_starts",
     "start_window_s",
+    "standby",
     "services",
 }
 _SERVICE_FIELDS = {
@@ -215,6 +222,7 @@ _SERVICE_FIELDS = {
     "heartbeat_timeout_s",
     "stop_timeout_s",
     "env",
+    "preload",
 }
 
 
@@ -236,6 +244,7 @@ def profile_from_dict(name: str, data: dict, overrides: dict | None = None) -> P
         entry = dict(entry)
         entry["command"] = tuple(entry.get("command", ()))
         entry["env"] = tuple(sorted(dict(entry.get("env", {})).items()))
+        entry["preload"] = tuple(entry.get("preload", ()))
         specs.append(ServiceSpec(**entry))
     fields = {k: v for k, v in data.items() if k != "services"}
     return Profile(name=name, services=tuple(specs), **fields)
@@ -331,6 +340,8 @@ class Child:
     rate_limited: bool = False
     starts: deque = field(default_factory=deque)
     threads: list[threading.Thread] = field(default_factory=list)
+    standby: subprocess.Popen | None = None
+    standby_threads: list[threading.Thread] = field(default_factory=list)
 
 
 class Supervisor:
@@ -457,13 +468,83 @@ class Supervisor:
     def _write_pid_file(self) -> None:
         entries = {}
         for name, child in self.children.items():
-            if child.process is not None and child.process.poll() is None:
-                stat = _proc_stat(child.process.pid)
-                if stat is not None:
-                    entries[name] = {"pid": child.process.pid, "start": stat[1]}
+            for role, process in (("", child.process), (".standby", child.standby)):
+                if process is not None and process.poll() is None:
+                    stat = _proc_stat(process.pid)
+                    if stat is not None:
+                        entries[name + role] = {"pid": process.pid, "start": stat[1]}
         tmp = self.pid_file.with_suffix(".tmp")
         tmp.write_text(json.dumps(entries))
         os.replace(tmp, self.pid_file)
+
+    def _popen(self, child: Child, argv: list[str], env: dict, stdin) -> subprocess.Popen:
+        process = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=stdin,
+            env=env,
+            start_new_session=True,
+            preexec_fn=_die_with_parent(os.getpid()),
+        )
+        return process
+
+    def _pumps(self, child: Child, process: subprocess.Popen) -> list[threading.Thread]:
+        threads = [threading.Thread(target=self._pump, args=(child, process.stdout), daemon=True)]
+        for thread in threads:
+            thread.start()
+        return threads
+
+    def _can_stand_by(self, child: Child) -> bool:
+        argv = child.argv
+        return (
+            self.profile.standby
+            and len(argv) >= 2
+            and argv[0] == sys.executable
+            and argv[1] != "-c"
+        )
+
+    def _spawn_standby(self, child: Child) -> None:
+        """A warm spare: the child's interpreter with its imports done, waiting on stdin."""
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **dict(child.spec.env)}
+        env.pop(HEARTBEAT_KEY_ENV, None)
+        argv = [sys.executable, "-m", "services.supervisor", "--standby"]
+        if child.spec.preload:
+            argv += ["--preload", ",".join(child.spec.preload)]
+        argv += child.argv[1:]
+        child.standby = self._popen(child, argv, env, subprocess.PIPE)
+        child.standby_threads = self._pumps(child, child.standby)
+        with open(child.log_path, "a", encoding="utf-8") as log:
+            log.write(f"--- standby pid {child.standby.pid}\n")
+        self._write_pid_file()
+
+    def _drop_standby(self, child: Child) -> None:
+        standby, child.standby = child.standby, None
+        if standby is None:
+            return
+        try:
+            standby.stdin.close()  # EOF: it exits
+            standby.wait(timeout=2.0)
+        except (OSError, subprocess.TimeoutExpired):
+            self._kill_group(standby, signal.SIGKILL)
+            standby.wait(timeout=5.0)
+        for thread in child.standby_threads:
+            thread.join(timeout=2.0)
+
+    def _activate_standby(self, child: Child, env: dict) -> subprocess.Popen | None:
+        """Start the child from its warm spare (None if it has none or it died)."""
+        standby, child.standby = child.standby, None
+        if standby is None or standby.poll() is not None:
+            return None
+        wanted = {k: v for k, v in env.items() if os.environ.get(k) != v}
+        try:
+            standby.stdin.write((json.dumps({"env": wanted}) + "\n").encode())
+            standby.stdin.close()
+        except OSError:
+            self._kill_group(standby, signal.SIGKILL)
+            return None
+        child.threads = child.standby_threads
+        return standby
 
     def _spawn(self, child: Child) -> None:
         key = new_heartbeat_key()
@@ -474,27 +555,21 @@ class Supervisor:
             HEARTBEAT_KEY_ENV: key,
             "MANTA_SERVICE": child.spec.name,
         }
-        with open(child.log_path, "a", encoding="utf-8") as log:
-            log.write(f"--- start {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(child.argv)}\n")
         with self._lock:
             child.key = bytes.fromhex(key)
             child.beat_count = 0
             child.token_seen = child.token_lost = False
             self.last_heartbeat.pop(child.spec.name, None)
-            child.process = subprocess.Popen(
-                child.argv,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=env,
-                start_new_session=True,
-                preexec_fn=_die_with_parent(os.getpid()),
-            )
-        child.threads = [
-            threading.Thread(target=self._pump, args=(child, child.process.stdout), daemon=True)
-        ]
-        for thread in child.threads:
-            thread.start()
+            process = self._activate_standby(child, env)
+            how = f"(warm standby, pid {process.pid})" if process is not None else ""
+            if process is None:
+                process = self._popen(child, child.argv, env, subprocess.DEVNULL)
+            child.process = process
+        with open(child.log_path, "a", encoding="utf-8") as log:
+            stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+            log.write(f"--- start {stamp} {how}: {' '.join(child.argv)}\n")
+        if not how:
+            child.threads = self._pumps(child, process)
         child.state = "starting"
         child.started_at = time.monotonic()
         child.starts.append(child.started_at)
@@ -522,12 +597,17 @@ class Supervisor:
             name = child.spec.name
             return name in self.alive and name in self.last_heartbeat
 
-    def _kill(self, child: Child, sig: int) -> None:
-        if child.process and child.process.poll() is None:
+    @staticmethod
+    def _kill_group(process: subprocess.Popen, sig: int) -> None:
+        if process.poll() is None:
             try:
-                os.killpg(child.process.pid, sig)
+                os.killpg(process.pid, sig)
             except ProcessLookupError:
                 pass
+
+    def _kill(self, child: Child, sig: int) -> None:
+        if child.process:
+            self._kill_group(child.process, sig)
 
     def _stop_child(self, child: Child) -> None:
         if not child.process or child.process.poll() is not None:
@@ -665,6 +745,14 @@ class Supervisor:
                 elif now - child.started_at > child.spec.start_timeout_s:
                     self._kill(child, signal.SIGKILL)
                 continue
+            if (
+                child.standby is None
+                and self._can_stand_by(child)
+                and now - child.ready_at >= STANDBY_AFTER_S
+            ):
+                self._spawn_standby(child)
+            elif child.standby is not None and child.standby.poll() is not None:
+                child.standby = None  # it died: another one next step
             with self._lock:
                 token_lost = child.token_lost
                 last = self.last_heartbeat.get(child.spec.name, child.ready_at)
@@ -682,6 +770,7 @@ class Supervisor:
     def stop(self) -> None:
         """Stop every child, last started first."""
         for child in reversed(list(self.children.values())):
+            self._drop_standby(child)
             self._stop_child(child)
         self.pid_file.unlink(missing_ok=True)
         self.service.log(logging.INFO, "all services stopped")
@@ -792,8 +881,56 @@ def run(profile: Profile, echo=sys.stdout, install_signals: bool = True) -> int:
     return 0
 
 
+def standby(argv: list[str]) -> int:
+    """A warm spare of a child: import its module, wait for the supervisor's go, run it.
+
+    ``argv`` is the child's command without the interpreter (``-m MODULE ARGS``
+    or ``SCRIPT ARGS``), after an optional ``--preload MOD1,MOD2`` (imported
+    too). The go is one JSON line on stdin with the environment the child gets
+    (its heartbeat key); EOF (the supervisor dropped it or died) ends it. So a
+    restart costs the session's open, not the interpreter's start and imports.
+    """
+    import importlib.util
+    import runpy
+    import warnings
+
+    # runpy warns that the module it runs as __main__ was imported first: that is the point.
+    warnings.filterwarnings("ignore", category=RuntimeWarning, module="runpy")
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # stopped while waiting: just go
+    preload: list[str] = []
+    if argv[:1] == ["--preload"]:
+        preload, argv = [m for m in argv[1].split(",") if m], argv[2:]
+    module = argv[1] if argv[0] == "-m" else None
+    if module is not None:
+        importlib.import_module(module)
+        spec = importlib.util.find_spec(module)
+        if spec is not None and spec.submodule_search_locations:  # a package: its __main__
+            importlib.import_module(module + ".__main__")
+    for name in preload:
+        importlib.import_module(name)
+    line = sys.stdin.readline()
+    if not line:
+        return 0
+    os.environ.update(json.loads(line)["env"])
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.close(devnull)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if module is not None:
+        sys.argv = [module, *argv[2:]]
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    else:
+        sys.argv = list(argv)
+        runpy.run_path(argv[0], run_name="__main__")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
+
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--standby":
+        return standby(argv[1:])
 
     parser = argparse.ArgumentParser(
         prog="services.supervisor", description=__doc__.splitlines()[0]

@@ -323,8 +323,22 @@ def _running(pid: int) -> bool:
         return False
 
 
+def _children_of(parent: int) -> list[int]:
+    """Pids whose parent is ``parent`` (services and their warm standbys)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stream:
+                    if int(stream.read().rsplit(")", 1)[1].split()[1]) == parent:
+                        out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
 def kill_supervisor(watch: Watch, supervisor: subprocess.Popen) -> FaultRow:
-    pids = [s.pid for s in watch.status().services if s.pid > 0]
+    pids = _children_of(supervisor.pid)
     t0 = time.monotonic()
     supervisor.kill()
     supervisor.wait(timeout=10)
@@ -339,7 +353,7 @@ def kill_supervisor(watch: Watch, supervisor: subprocess.Popen) -> FaultRow:
         back_s=None,
         data_lost_s=None,
         decision=(
-            f"{len(pids)} children, {len(left)} left after 5 s "
+            f"{len(pids)} child processes (services and standbys), {len(left)} left after 5 s "
             f"(all gone after {time.monotonic() - t0:.2f} s)"
             if not left
             else f"{len(left)} orphans: {left}"

@@ -319,3 +319,39 @@ def test_manta_status_lists_every_live_service(tmp_path, hub_endpoint, wait_unti
     assert [(row[0], row[1], row[4]) for row in rows] == [
         (name, "running", "yes") for name in ("recorder", "planner", "monitor", "learner")
     ]
+
+
+def test_a_killed_service_comes_back_from_its_warm_standby(tmp_path, hub_endpoint, wait_until):
+    """The restart starts no interpreter: the spare, imports done, takes over."""
+    vehicle = "sup7"
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        '[[services]]\nname = "planner"\n'
+        'command = ["{python}", "-m", "services.planner", "{zenoh}"]\n',
+    )
+    supervisor = start_supervisor(profile)
+    session = observer(hub_endpoint)
+    log = tmp_path / "logs" / "planner.log"
+    try:
+        first = wait_running(session, vehicle, "planner", wait_until)
+        assert wait_until(lambda: "--- standby pid" in log.read_text(), timeout_s=20.0)
+        spare = int(re.search(r"--- standby pid (\d+)", log.read_text()).group(1))
+        time.sleep(1.0)  # its imports done
+        os.kill(first.pid, signal.SIGKILL)
+        found = {}
+
+        def back():
+            status = query_status(session, vehicle)
+            found["s"] = status.services[0] if status else None
+            s = found["s"]
+            return s is not None and s.state == "running" and s.pid == spare
+
+        assert wait_until(back, timeout_s=30.0, period_s=0.1), found
+    finally:
+        session.close()
+        text = stop_supervisor(supervisor)
+    assert f"(warm standby, pid {spare})" in log.read_text()
+    assert "planner exited with code -9; restart in 0.0 s" in text
