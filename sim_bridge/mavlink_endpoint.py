@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from manta.mavlink_signing import VehicleSigning
 from manta.model import frames
 from sim_bridge.autopilot import Autopilot, Mode, NavigationEstimate
 from sim_bridge.autopilot.params import ParameterStore
-from sim_bridge.signing import VehicleSigning
 from sim_bridge.transport import Link, Transport
 
 FIRMWARE_VERSION = (4, 5, 7)
@@ -901,6 +901,7 @@ class MavlinkEndpoint:
             if p[0] == 1.0:
                 self._ack(state, msg, command, MAV_RESULT_ACCEPTED)
                 self.vehicle.reboot()
+                self.autopilot.restart_startup()  # a reboot boots: estimate invalid again
                 return None
             return MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_PREFLIGHT_CALIBRATION:

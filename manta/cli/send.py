@@ -6,9 +6,15 @@ Two ways, one command:
   (``vehicle/request``), ask the planner for a plan from the vehicle's state to
   the point (``plan/request``); the controller tracks it with its law and keeps
   station there. Prints the distance as the vehicle goes.
-- ``--mavlink CONN``: no stack, straight to the autopilot: GUIDED, arm and a
-  SET_POSITION_TARGET_LOCAL_NED setpoint (the point converted to NED), watching
-  LOCAL_POSITION_NED. Do not use it while a controller holds the same vehicle.
+- ``--mavlink CONN``: no stack, straight to the autopilot: it waits for a valid
+  position estimate (EKF_STATUS_REPORT, LOCAL_POSITION_NED asked at 10 Hz), then
+  GUIDED and arm, each checked by its COMMAND_ACK and the HEARTBEAT and retried
+  with a backoff (a refusal is printed with the autopilot's reason, e.g. "Mode
+  change failed: GUIDED requires position", and exits 1), then streams a
+  SET_POSITION_TARGET_LOCAL_NED setpoint (the point converted to NED) only while
+  the vehicle is armed in GUIDED (a disarm stops it: exit 1). It keeps a GCS
+  heartbeat and neutral MANUAL_CONTROL going, as a joystick GCS does. Do not use
+  it while a controller holds the same vehicle.
 
 Coordinates are the world frame: x forward, y left, z up (m); yaw in rad.
 """
@@ -184,7 +190,103 @@ def _watch(position, target, args) -> int:
     return 1
 
 
+class _Autopilot:
+    """What ``manta send --mavlink`` knows of the autopilot, from the messages it reads."""
+
+    def __init__(self, link) -> None:
+        from services.mavlink_link import CommandTracker
+
+        self.link = link
+        self.tracker = CommandTracker(lambda level, text: print(f"  {text}", flush=True))
+        self.armed = False
+        self.mode = -1
+        self.ekf_flags = 0
+        self.position = None  # world z-up, from LOCAL_POSITION_NED
+        self.position_at = 0.0
+        self.last_heartbeat_sent = 0.0
+        self.last_sticks_sent = 0.0
+
+    def pump(self, seconds: float) -> None:
+        """Read for ``seconds``, keeping the GCS heartbeat and neutral sticks going."""
+        import numpy as np
+
+        from manta.model import frames
+
+        mav = self.link.mav
+        deadline = time.monotonic() + seconds
+        while True:
+            now = time.monotonic()
+            if now - self.last_heartbeat_sent >= 1.0:  # the GCS failsafe's clock
+                self.last_heartbeat_sent = now
+                mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+            if now - self.last_sticks_sent >= 0.2:  # the pilot-input failsafe's clock
+                self.last_sticks_sent = now
+                mav.manual_control_send(self.link.target_system or 1, 0, 0, 500, 0, 0)
+            message = self.link.recv_match(blocking=True, timeout=0.05)
+            if message is not None:
+                kind = message.get_type()
+                if kind in ("COMMAND_ACK", "STATUSTEXT"):
+                    self.tracker.on_message(message)
+                elif kind == "HEARTBEAT" and message.get_srcSystem() == self.link.target_system:
+                    if message.type != 6:  # not a GCS
+                        self.armed = bool(message.base_mode & 128)
+                        self.mode = int(message.custom_mode)
+                elif kind == "EKF_STATUS_REPORT":
+                    self.ekf_flags = int(message.flags)
+                elif kind == "LOCAL_POSITION_NED":
+                    ned = np.array([message.x, message.y, message.z])
+                    self.position = frames.ned_to_world(ned)
+                    self.position_at = time.monotonic()
+            if time.monotonic() >= deadline:
+                return
+
+    def estimate_problem(self) -> str:
+        from services.controller import EKF_REQUIRED
+
+        missing = [name for bit, name in EKF_REQUIRED if not self.ekf_flags & bit]
+        if missing:
+            return "EKF has no valid " + ", ".join(missing)
+        if self.ekf_flags & 0x80:  # EKF_CONST_POS_MODE
+            return "EKF in constant-position mode (no position source)"
+        if self.position is None or time.monotonic() - self.position_at > 1.0:
+            return "no LOCAL_POSITION_NED"
+        return ""
+
+    def command(self, what: str, command: int, params, done, attempts: int = 4) -> str:
+        """COMMAND_LONG until ``done()`` (read from the HEARTBEAT), retried with a backoff;
+        "" on success, else the autopilot's answer (ACK result and STATUSTEXT reasons)."""
+        from services.mavlink_link import result_name
+
+        values = [float(p) for p in params] + [0.0] * (7 - len(params))
+        answer = ""
+        for attempt in range(1, attempts + 1):
+            sent = time.monotonic()
+            self.link.mav.command_long_send(self.link.target_system or 1, 1, command, 0, *values)
+            result = None
+            while time.monotonic() - sent < 3.0 and result is None:
+                self.pump(0.1)
+                result = self.tracker.ack_since(command, sent)
+            if result == 0:  # ACCEPTED: the HEARTBEAT must show it
+                confirm = time.monotonic() + 3.0
+                while time.monotonic() < confirm and not done():
+                    self.pump(0.1)
+                if done():
+                    return ""
+                answer = f"{what} ACCEPTED but the HEARTBEAT does not show it"
+            else:
+                self.pump(0.3)  # the reasons follow the ACK
+                reasons = "; ".join(dict.fromkeys(self.tracker.refusals_since(sent)))
+                answer = f"{what} {result_name(result)}" + (f": {reasons}" if reasons else "")
+            delay = min(2.0 ** (attempt - 1), 4.0)
+            if attempt < attempts:
+                print(f"  {answer}; retrying in {delay:.0f} s", flush=True)
+                self.pump(delay)
+        return answer
+
+
 def _send_mavlink(args) -> int:
+    """GUIDED and ARM, each checked by its ACK and the HEARTBEAT and retried; setpoints only
+    once the position estimate is valid and only while the vehicle is armed."""
     import os
 
     import numpy as np
@@ -196,7 +298,7 @@ def _send_mavlink(args) -> int:
     from services.controller import SUB_MODES
 
     mav = mavutil.mavlink
-    from sim_bridge.signing import enable_client_signing, load_key_file
+    from manta.mavlink_signing import enable_client_signing, load_key_file
 
     key = load_key_file(args.mavlink_key) if getattr(args, "mavlink_key", None) else None
     link = mavutil.mavlink_connection(
@@ -208,13 +310,42 @@ def _send_mavlink(args) -> int:
         if link.wait_heartbeat(timeout=15) is None:
             print(f"manta send: no heartbeat on {args.mavlink} within 15 s")
             return 1
-        target_system = link.target_system or 1
-        link.mav.set_mode_send(
-            target_system, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SUB_MODES["GUIDED"]
+        autopilot = _Autopilot(link)
+        deadline = time.monotonic() + args.timeout
+        # LOCAL_POSITION_NED at 10 Hz (ArduSub streams it at 3 Hz), the EKF report at 2 Hz.
+        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
+                           (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 2.0)):  # fmt: skip
+            link.mav.command_long_send(
+                link.target_system or 1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                msg_id, 1e6 / hz, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+        autopilot.pump(0.5)
+        problem = autopilot.estimate_problem()
+        if problem:
+            print(f"waiting for the autopilot's position estimate ({problem})", flush=True)
+        while problem and time.monotonic() < deadline:
+            autopilot.pump(0.5)
+            problem = autopilot.estimate_problem()
+        if problem:
+            print(f"manta send: no valid position estimate after {args.timeout:.0f} s ({problem})")
+            return 1
+        guided = SUB_MODES["GUIDED"]
+        refused = autopilot.command(
+            "GUIDED",
+            mav.MAV_CMD_DO_SET_MODE,
+            (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, guided),
+            lambda: autopilot.mode == guided,
         )
-        link.mav.command_long_send(
-            target_system, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        if refused:
+            print(f"manta send: the autopilot refused GUIDED: {refused}")
+            return 1
+        refused = autopilot.command(
+            "ARM", mav.MAV_CMD_COMPONENT_ARM_DISARM, (1,), lambda: autopilot.armed
         )
+        if refused:
+            print(f"manta send: the autopilot refused to arm: {refused}")
+            return 1
+        armed_at = time.monotonic()
         target = np.array([args.x, args.y, args.z])
         ned = frames.world_to_ned(target)
         mask = (
@@ -226,31 +357,38 @@ def _send_mavlink(args) -> int:
             | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
             | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         )
-        latest = {}
         last_setpoint = 0.0
-        last_heartbeat = 0.0
+        stopped: list[str] = []
 
         def position():
-            nonlocal last_setpoint, last_heartbeat
+            nonlocal last_setpoint
+            if not autopilot.armed or autopilot.mode != guided:
+                why = "disarmed" if not autopilot.armed else "left GUIDED"
+                reason = autopilot.tracker.failsafe_since(armed_at)
+                stopped.append(f"the vehicle {why}" + (f" ({reason})" if reason else ""))
+                raise _Stopped
             now = time.monotonic()
-            if now - last_heartbeat >= 1.0:  # a GCS heartbeat keeps the GCS failsafe quiet
-                last_heartbeat = now
-                link.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             if now - last_setpoint >= 0.5:
                 last_setpoint = now
                 link.mav.set_position_target_local_ned_send(
-                    0, target_system, 1, mav.MAV_FRAME_LOCAL_NED, mask, *ned,
+                    0, link.target_system or 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, *ned,
                     0, 0, 0, 0, 0, 0, -args.yaw, 0,
                 )  # fmt: skip
-            message = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.1)
-            if message is not None:
-                latest["p"] = frames.ned_to_world(np.array([message.x, message.y, message.z]))
-            return latest.get("p")
+            autopilot.pump(0.05)
+            return autopilot.position
 
         print(f"GUIDED setpoint {target.tolist()} (NED {np.round(ned, 3).tolist()})")
-        return _watch(position, target, args)
+        try:
+            return _watch(position, target, args)
+        except _Stopped:
+            print(f"manta send: {stopped[-1]}; not streaming setpoints to it")
+            return 1
     finally:
         link.close()
+
+
+class _Stopped(Exception):
+    """The vehicle disarmed or left GUIDED while being sent."""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -154,6 +154,10 @@ class Autopilot:
         # SIM_BATT_DELAY after boot): on where the vehicle is served over MAVLink (the
         # endpoint turns it on), off in-process, where benchmarks arm at time 0.
         self.emulate_startup = False
+        # Once through it, a reset (the simulator's teleport, between learning trials)
+        # keeps the estimate: only a power-on or a MAVLink reboot (restart_startup) again.
+        self.startup_complete = False
+        self._startup_reported = 0
         self._nav: NavigationEstimate | None = None
         self.reset()
 
@@ -171,7 +175,6 @@ class Autopilot:
         self.last_gcs_seen = -math.inf
         self.gcs_seen = False
         self.nav = None
-        self._startup_reported = 0
         self.home_ned = np.zeros(3)
         self.motor_inputs = MotorInputs()
         self.pwm = np.full(8, 1500, dtype=np.int64)
@@ -198,26 +201,32 @@ class Autopilot:
     def nav(self, value: NavigationEstimate | None) -> None:
         self._nav = self.estimate(value)
 
+    def _booted_for(self, seconds: float) -> bool:
+        return not self.emulate_startup or self.startup_complete or self.now >= seconds
+
+    def restart_startup(self) -> None:
+        """Go through the start-up again (a reboot asked over MAVLink)."""
+        self.startup_complete = False
+        self._startup_reported = 0
+
     @property
     def ahrs_aligned(self) -> bool:
         """The EKF has its attitude and heading (ATTITUDE.yaw reads 0 until then)."""
-        return not self.emulate_startup or self.now >= self.params["SIM_AHRS_ALIGN"]
+        return self._booted_for(self.params["SIM_AHRS_ALIGN"])
 
     @property
     def ekf_started(self) -> bool:
         """The EKF runs (EKF_STATUS_REPORT stops saying UNINITIALIZED), half-way to alignment."""
-        return not self.emulate_startup or self.now >= 0.5 * self.params["SIM_AHRS_ALIGN"]
+        return self._booted_for(0.5 * self.params["SIM_AHRS_ALIGN"])
 
     @property
     def position_source_up(self) -> bool:
         """The positioning system feeds the EKF (after the alignment, whatever its delay)."""
-        return self.ahrs_aligned and (
-            not self.emulate_startup or self.now >= self.params["SIM_POS_DELAY"]
-        )
+        return self.ahrs_aligned and self._booted_for(self.params["SIM_POS_DELAY"])
 
     @property
     def battery_healthy(self) -> bool:
-        return not self.emulate_startup or self.now >= self.params["SIM_BATT_DELAY"]
+        return self._booted_for(self.params["SIM_BATT_DELAY"])
 
     def estimate(self, nav: NavigationEstimate | None) -> NavigationEstimate | None:
         """``nav`` (the sensors' truth) as the EKF reports it at :attr:`now`.
@@ -246,6 +255,8 @@ class Autopilot:
         while self._startup_reported < len(stages) and stages[self._startup_reported][0]:
             self.send_text(SEVERITY_INFO, stages[self._startup_reported][1])
             self._startup_reported += 1
+        if self._startup_reported == len(stages) and self.battery_healthy:
+            self.startup_complete = True
 
     @property
     def system_status(self) -> int:
@@ -609,7 +620,7 @@ class Autopilot:
         self.now = float(now)
         self.nav = nav
         nav = self.nav  # the estimate, not the truth: the autopilot flies what it knows
-        if self.emulate_startup:
+        if self.emulate_startup and not self.startup_complete:
             self._report_startup()
         if self.params.version != self._params_version:
             self.params_changed()

@@ -160,3 +160,31 @@ def test_in_process_autopilot_is_ready_at_boot_and_the_estimate_is_the_truth():
     assert booting.arm()
     booting.update(2.6, nav)
     assert booting.nav is nav
+
+
+def test_a_teleport_reset_keeps_the_estimate_and_a_mavlink_reboot_boots_again():
+    """Between learning trials the simulator resets the vehicle (autopilot.reset): the
+    estimate stays valid; a reboot asked over MAVLink goes through the start-up again."""
+    nav = NavigationEstimate(
+        rpy=np.array([0.0, 0.0, 1.0]),
+        gyro=np.zeros(3),
+        altitude=-2.0,
+        climb_rate=0.0,
+        position_ned=np.zeros(3),
+        velocity_ned=np.zeros(3),
+    )
+    ap = Autopilot()
+    ap.emulate_startup = True
+    ap.update(0.1, nav)
+    assert not ap.ahrs_aligned
+    for t in np.arange(0.1, 3.0, 0.02):
+        ap.update(float(t), nav)
+    assert ap.startup_complete
+    ap.reset()
+    ap.update(0.02, nav)
+    assert ap.ahrs_aligned and ap.nav is nav and ap.arm()
+    ap.disarm()
+    ap.reset()
+    ap.restart_startup()
+    ap.update(0.02, nav)
+    assert not ap.ahrs_aligned and ap.nav.rpy[2] == 0.0 and not ap.arm()
