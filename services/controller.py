@@ -160,7 +160,7 @@ class ControllerConfig:
     command_arm: bool = False
     realtime_priority: int = 0
     policy: str = ""
-    # MAVLink2 signing key file (sim_bridge.signing's formats); "" = unsigned link.
+    # MAVLink2 signing key file (manta.mavlink_signing's formats); "" = unsigned link.
     mavlink_key: str = ""
     # Nothing heard from the autopilot for this long = the link is down (reconnect).
     link_silence_s: float = 2.0
@@ -681,7 +681,7 @@ class Controller:
         self.claim = take_claim(service)
         configure = None
         if config.mavlink_key:
-            from sim_bridge.signing import enable_client_signing, load_key_file
+            from manta.mavlink_signing import enable_client_signing, load_key_file
 
             key = load_key_file(config.mavlink_key)
 

@@ -18,7 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from sim_bridge import signing  # noqa: E402
+from manta import mavlink_signing as signing  # noqa: E402
 from sim_bridge.simulator import Simulator, SimulatorServer  # noqa: E402
 from sim_bridge.transport import TcpServer  # noqa: E402
 

@@ -1,5 +1,8 @@
 """MAVLink2 message signing as ArduSub does it, for the sim bridge and its clients.
 
+One module for both sides of the link (the simulator's endpoint, the controller and
+``manta send``): wire-level code over pymavlink, below every layer that uses it.
+
 The vehicle side (:class:`VehicleSigning`) follows ArduPilot's
 ``libraries/GCS_MAVLink/GCS_Signing.cpp`` and the C library's
 ``mavlink_signature_check`` (``mavlink_helpers.h``):
@@ -34,7 +37,7 @@ read at once, so such a frame is judged by the settings before it.
 
 The client side (:func:`load_key_file`, :func:`enable_client_signing`) is what
 the controller and ``manta send`` use with ``--mavlink-key FILE``, and
-``python -m sim_bridge.signing setup`` provisions a vehicle (as MAVProxy's
+``python -m manta.mavlink_signing setup`` provisions a vehicle (as MAVProxy's
 ``signing setup`` does).
 
 Key file format (``--mavlink-key FILE``), in this order:
@@ -350,7 +353,7 @@ def enable_client_signing(
             warned.append(True)
             report(
                 "MAVLink signing: refused a HEARTBEAT that is unsigned or signed with another "
-                "key; the vehicle must hold the same key (python -m sim_bridge.signing setup)"
+                "key; the vehicle must hold the same key (python -m manta.mavlink_signing setup)"
             )
         return False
 
@@ -421,8 +424,8 @@ def _setup_command(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sim_bridge.signing``: provision a vehicle's key, or make a key file."""
-    parser = argparse.ArgumentParser(prog="python -m sim_bridge.signing", description=__doc__)
+    """``python -m manta.mavlink_signing``: provision a vehicle's key, or make a key file."""
+    parser = argparse.ArgumentParser(prog="python -m manta.mavlink_signing", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     setup = sub.add_parser("setup", help="send SETUP_SIGNING to a vehicle (disarmed)")
     setup.add_argument("--mavlink", required=True, metavar="CONN", help="pymavlink connection")
