@@ -117,6 +117,7 @@ class Rig:
         self.procs: list[subprocess.Popen] = []
         self.sim_port = free_port()
         command = [sys.executable, "-m", "sim_bridge", "--tcp", f"127.0.0.1:{self.sim_port}"]
+        command += ["--udp-client", "", "--reach-udp", ""]  # nothing on fixed ports
         command += ["--speedup", str(speedup)]
         for param in sim_params:
             command += ["--param", param]
@@ -224,6 +225,16 @@ def stays_disarmed(rig: Rig, seconds: float, wait_until) -> bool:
 
 
 def gcs(port: int, sysid: int = 254):
+    """A second MAVLink client (another GCS) on the simulator, once it listens."""
+    deadline = time.monotonic() + 60.0
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
     link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=sysid)
     assert link.wait_heartbeat(timeout=10) is not None
     return link
@@ -349,3 +360,55 @@ def test_a_second_controller_for_the_vehicle_refuses_to_drive(rig_factory, wait_
     assert "already has a controller" in text and "refusing to drive it" in text
     assert first.poll() is None
     assert wait_until(lambda: rig.last().armed, timeout_s=10)  # the first one still drives
+
+
+def _send(rig: Rig, x: float, y: float, z: float, timeout: float) -> subprocess.Popen:
+    command = [sys.executable, "-m", "manta.cli.send", str(x), str(y), str(z),
+               "--mavlink", f"tcp:127.0.0.1:{rig.sim_port}", "--timeout", str(timeout)]  # fmt: skip
+    return subprocess.Popen(
+        command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+
+
+def _world_position(link) -> tuple[float, float, float]:
+    message = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=10)
+    assert message is not None, "the simulator never reported a position"
+    return message.x, -message.y, -message.z
+
+
+def test_manta_send_mavlink_waits_for_the_estimate_and_never_drives_a_disarmed_vehicle(
+    rig_factory, wait_until
+):
+    """Defect 14 (manta send --mavlink): no GUIDED/ARM before the position estimate (it
+    says why it waits, and gives up clearly); ARM checked by ACK and HEARTBEAT; a vehicle
+    disarmed under it is not sent setpoints (exit 1, saying so)."""
+    blind = rig_factory("send1", sim_params=("SIM_POS_DELAY=600",), speedup=2.0)
+    proc = _send(blind, 1.0, 0.0, -2.0, timeout=4)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out
+    assert "waiting for the autopilot's position estimate" in out
+    assert "no valid position estimate" in out and "GUIDED setpoint" not in out
+
+    rig = rig_factory("send2", speedup=1.0)
+    link = gcs(rig.sim_port)
+    try:
+        x, y, z = _world_position(link)
+        proc = _send(rig, x + 0.8, y, z, timeout=60)
+        out, _ = proc.communicate(timeout=90)
+        assert proc.returncode == 0, out
+        assert "arrived" in out and "COMMAND_ACK ARM_DISARM ACCEPTED" in out
+        # Far away this time, and disarmed by another GCS on the way: it stops.
+        x, y, z = _world_position(link)
+        proc = _send(rig, x + 20.0, y, z, timeout=60)
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+        reader.start()
+        assert wait_until(lambda: any("GUIDED setpoint" in line for line in lines), 20.0)
+        time.sleep(1.0)
+        link.mav.command_long_send(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert proc.wait(timeout=15) == 1
+        reader.join(timeout=5)
+        text = "".join(lines)
+        assert "the vehicle disarmed" in text and "not streaming setpoints" in text, text
+    finally:
+        link.close()
