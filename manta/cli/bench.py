@@ -17,6 +17,7 @@ SUITES = {
     "plan": ("manta.bench.plan", "planning benchmark: MANTA vs OMPL RRT-Connect and BiTRRT"),
     "control": ("manta.bench.control", "PD vs MC-PILCO tracking: training and 40 unseen refs"),
     "passage": ("manta.bench.passage", "Layer 1 over the matched queries: corridors, stage times"),
+    "repair": ("manta.bench.repair", "Layer 3 on seeded map updates: decisions, repair vs scratch"),
     "faults": ("manta.bench.faults", "the live stack broken on purpose: restart and detection"),
 }
 
