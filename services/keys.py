@@ -13,6 +13,7 @@
 | ``plan/corridor`` | manta.Corridor | planner publishes |
 | ``map/update`` | manta.MapUpdate | simulator / operator; planner, monitor follow |
 | ``monitor/status`` | manta.MonitorStatus | monitor publishes |
+| ``monitor/decision`` | manta.MonitorDecision | planner publishes each Layer-3 decision |
 | ``learner/policy`` | manta.Policy | learner publishes; controller follows |
 | ``learner/trial`` | manta.TrialRecord | learner publishes |
 | ``scene/map`` | foxglove.SceneUpdate | planner publishes the map it plans on |
@@ -104,6 +105,10 @@ class Keys:
     @property
     def monitor_status(self) -> str:
         return self._key("monitor", "status")
+
+    @property
+    def monitor_decision(self) -> str:
+        return self._key("monitor", "decision")
 
     @property
     def learner_policy(self) -> str:

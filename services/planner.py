@@ -6,7 +6,8 @@
 | ``map/update`` | manta.MapUpdate | subscribes: the map it plans on when a request has none |
 | ``plan/active`` | manta.Plan | publishes each plan it answers with, again every 2 s |
 | ``plan/corridor`` | manta.Corridor | publishes that plan's corridor, again every 2 s |
-| ``vehicle/state`` | manta.VehicleState | subscribes: start of a ``--goal``/``--tool-goal`` plan |
+| ``vehicle/state`` | manta.VehicleState | subscribes: a goal plan's start; Layer 3's k_c |
+| ``monitor/decision`` | manta.MonitorDecision | publishes each Layer-3 decision |
 | ``scene/map`` | foxglove.SceneUpdate | publishes the map it plans on |
 | ``map/current`` | manta.Map | publishes the map it plans on |
 
@@ -38,6 +39,10 @@ at most ``MAX_LINE_LENGTH_M`` long and ``MAX_PLAN_DURATION_S`` in time. Map
 updates are capped at ``MAX_MAP_BYTES`` and ``MAX_PRIMITIVES``. Each rejection
 is logged once per reason, with a count (services.session.RejectionLog).
 
+Every certified MANTA plan is then watched by Layer 3 (``services.layer3``): on
+each map update it is retained, or the vehicle holds (a hold plan, new id) and
+the certified repair replaces it (new id), or it stays in a safe hold.
+
 Plan ids never repeat, across restarts too: each is the wall clock in
 microseconds at the time it is made, or the previous id + 1 if that is larger.
 """
@@ -59,6 +64,7 @@ from manta.control.references import from_waypoints
 from manta.model.frames import quat_wxyz_to_matrix
 from manta.world.map import Map
 from manta.world.primitives import Aabb
+from services.layer3 import LiveLayer3, window_of
 from services.session import Service, run_service
 
 DEFAULT_MAP = Path(__file__).resolve().parent.parent / "deploy" / "maps" / "tank.toml"
@@ -278,8 +284,7 @@ def planning_window(world_map: Map, points: np.ndarray, margin_m: float) -> Map:
     window = Aabb(tuple(lo), tuple(hi))
     if window == world_map.bounds:
         return world_map
-    kept = tuple(p for p in world_map.primitives if p.aabb().intersects(window))
-    return Map(bounds=window, primitives=kept, version=world_map.version)
+    return window_of(world_map, window)
 
 
 def timed_points(
@@ -384,7 +389,11 @@ class PlannerService:
         self.active_plan: msgs.Plan | None = None
         self.active_corridor: msgs.Corridor | None = None
         self._goal_planned = False
+        self._speed = 0.0
         keys = service.keys
+        self.layer3 = LiveLayer3(
+            service, self._new_plan_id, self._plan_message, self._publish, self._plan_lock
+        )
         self.active = service.publisher(keys.plan_active, msgs.Plan)
         self.map_pub = service.publisher(keys.map_current, msgs.Map)
         self.corridor = service.publisher(keys.plan_corridor, msgs.Corridor)
@@ -392,8 +401,7 @@ class PlannerService:
         service.subscribe(
             keys.map_update, msgs.MapUpdate, self.on_map_update, max_bytes=MAX_MAP_BYTES
         )
-        if goal is not None or tool_goal is not None:
-            service.subscribe(keys.vehicle_state, msgs.VehicleState, self.on_state)
+        service.subscribe(keys.vehicle_state, msgs.VehicleState, self.on_state)
         service.queryable(
             keys.plan_request,
             msgs.PlanRequest,
@@ -423,6 +431,39 @@ class PlannerService:
         self.plan_id = max(self.plan_id + 1, time.time_ns() // 1000)
         return self.plan_id
 
+    def _new_plan_id(self) -> int:
+        with self._lock:
+            return self.next_plan_id()
+
+    def _plan_message(self, base, arm, map_version: int, plan_id: int, result) -> msgs.Plan:
+        """A Layer-3 plan's message: a repaired Plan (``result``) or the hold (None)."""
+        if result is not None:
+            return plan_message_of(result, plan_id, self._speed or 0.1, self.config)
+        times = timed_points(base, arm, self._speed or 0.1, self.config)
+        plan = msgs.Plan(plan_id=plan_id, map_version=int(map_version), planner="manta-hold")
+        times = np.r_[times, times[-1] + max(self.config.hold_s, 1.0)]  # keep holding there
+        base, arm = np.vstack([base, base[-1:]]), np.vstack([arm, arm[-1:]])
+        for t, pose, q in zip(times, base, arm, strict=True):
+            point = plan.points.add(t=float(t), position=convert.vec3(pose[:3]), yaw=float(pose[3]))
+            point.joint_positions.extend(np.asarray(q, float).tolist())
+        return plan
+
+    def _publish(self, plan: msgs.Plan, corridor) -> None:
+        """Make a Layer-3 plan the active one (a hold has the previous corridor's tube)."""
+        plan.header.CopyFrom(self.service.next_header())
+        with self._lock:
+            if corridor is not None:
+                self.active_corridor = corridor_message_of(corridor, plan.plan_id)
+                self.active_corridor.header.CopyFrom(plan.header)
+            self.active_plan = plan
+            corridor_msg = self.active_corridor
+        self.active.put(plan)
+        if corridor_msg is not None:
+            self.corridor.put(corridor_msg)
+        self.service.log(
+            logging.INFO, f"plan {plan.plan_id}: {len(plan.points)} points ({plan.planner})"
+        )
+
     def on_map_update(self, _key: str, update: msgs.MapUpdate) -> None:
         try:
             validate_map_msg(update.map, "map_update.map")
@@ -434,6 +475,10 @@ class PlannerService:
             self.map = world_map
         self.service.log(logging.INFO, f"map version {world_map.version}")
         self.publish_scene()
+        lo, hi = convert.array3(update.changed_min), convert.array3(update.changed_max)
+        changed = bool(np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo))
+        zone = Aabb(tuple(lo), tuple(hi)) if changed and np.any(hi > lo) else None
+        self.layer3.on_map(world_map, zone)
 
     def on_request(self, request: msgs.PlanRequest) -> msgs.PlanReply:
         validate_request(request)
@@ -450,6 +495,7 @@ class PlannerService:
         else:
             plan = straight_line_plan(request, world_map, self.config, plan_id)
             corridor = line_corridor_of(plan, self.config.clearance_m)
+            self.layer3.deactivate()  # a line has no route family to repair
         plan.header.CopyFrom(self.service.next_header())
         corridor.header.CopyFrom(plan.header)
         with self._lock:
@@ -486,6 +532,7 @@ class PlannerService:
                     f"got {len(request.start_joint_positions)}"
                 )
         speed = _request_speed(request, self.config)
+        self._speed = speed
         if not math.isfinite(request.start_yaw):
             raise ValueError(f"start_yaw must be finite (rad), got {request.start_yaw}")
         map_version = int(request.map_version) if request.map_version else None
@@ -494,6 +541,8 @@ class PlannerService:
             result = self.manta.plan(
                 window, np.r_[start, request.start_yaw], target, start_arm, map_version=map_version
             )
+            if result.ok:  # Layer 3 watches it from now on
+                self.layer3.activate(self.manta, result, window, target, plan_id)
         if not result.ok:
             self.service.log(
                 logging.WARNING,
@@ -520,6 +569,9 @@ class PlannerService:
         return self._windows[key]
 
     def on_state(self, _key: str, state: msgs.VehicleState) -> None:
+        self.layer3.on_state(state)
+        if self.goal is None and self.tool_goal is None:
+            return
         with self._lock:
             if self._goal_planned or not state.position_valid:
                 return

@@ -222,8 +222,13 @@ class ExecutionMonitor:
 
     # --- a map update --------------------------------------------------------------------
 
-    def on_map_update(self, update: MapUpdate, base=None, arm=None) -> MonitorDecision:
-        """Apply ``update`` to the current map and decide (see module)."""
+    def on_map_update(
+        self, update: MapUpdate, base=None, arm=None, on_hold=None
+    ) -> MonitorDecision:
+        """Apply ``update`` to the current map and decide (see module).
+
+        ``on_hold(hold, recovery)``, when given, is called as soon as the vehicle must hold
+        (before the repair search), so a live caller can command the hold at once."""
         if self.map is None:
             raise MonitorInputError("no active plan: call start(plan, map, target) first")
         if not isinstance(update, MapUpdate):
@@ -233,9 +238,9 @@ class ExecutionMonitor:
             new_map, zone = self.map.apply(update)
         except ValueError as exc:
             raise MonitorInputError(str(exc)) from exc
-        return self._decide(new_map, zone, base, arm, t0)
+        return self._decide(new_map, zone, base, arm, t0, on_hold)
 
-    def on_new_map(self, new_map: Map, zone, base=None, arm=None) -> MonitorDecision:
+    def on_new_map(self, new_map: Map, zone, base=None, arm=None, on_hold=None) -> MonitorDecision:
         """A new map version (as the wire carries it: the whole map and the changed box).
 
         ``zone`` is Z^eta (an Aabb or (lo, hi)), covering every change since the current
@@ -253,9 +258,9 @@ class ExecutionMonitor:
             raise MonitorInputError(
                 "map bounds changed: a new workspace needs a new plan, not a repair"
             )
-        return self._decide(new_map, _zone(zone), base, arm, t0)
+        return self._decide(new_map, _zone(zone), base, arm, t0, on_hold)
 
-    def _decide(self, new_map: Map, zone: Aabb | None, base, arm, t0) -> MonitorDecision:
+    def _decide(self, new_map: Map, zone: Aabb | None, base, arm, t0, on_hold) -> MonitorDecision:
         p = self.params
         timings = dict.fromkeys(STAGES, 0.0)
         base, arm = self._vehicle(base, arm)
@@ -303,11 +308,13 @@ class ExecutionMonitor:
                 )
         else:
             chi, checked = None, 0
-        return self._hold_and_repair(k_c, chi, checked, base, arm, timings, t0)
+        return self._hold_and_repair(k_c, chi, checked, base, arm, timings, t0, on_hold)
 
     # --- hold and repair -----------------------------------------------------------------
 
-    def _hold_and_repair(self, k_c, chi, checked, base, arm, timings, t0) -> MonitorDecision:
+    def _hold_and_repair(
+        self, k_c, chi, checked, base, arm, timings, t0, on_hold
+    ) -> MonitorDecision:
         p = self.params
         certifier = self._certifier()
         t = time.perf_counter()
@@ -342,6 +349,8 @@ class ExecutionMonitor:
             self.planner.params.refinement,
         )
         timings["recovery"] = time.perf_counter() - t
+        if on_hold is not None:
+            on_hold(hold, recovery)
 
         t = time.perf_counter()
         edges = update_edge_status(

@@ -244,6 +244,11 @@ class Planner:
         )
 
     @property
+    def field(self) -> DistanceField | None:
+        """The distance field of the map last planned on (or given to ``use_field``)."""
+        return self._field
+
+    @property
     def certifier(self) -> TrajectoryCertifier | None:
         """The certifier of the map last planned on (or given to ``use_field``)."""
         return self._certifier
