@@ -56,8 +56,10 @@ MODES = ("peer", "client", "router")
 HEARTBEAT_PERIOD_S = 0.2
 HEARTBEAT_KEY_ENV = "MANTA_HEARTBEAT_KEY"
 MAC_SIZE = 16
-# Payload caps: a subscriber or queryable refuses a larger payload before decoding it.
-MAX_PAYLOAD_BYTES = 1024 * 1024
+# Payload cap: a subscriber or queryable refuses a larger payload before decoding it
+# (a service may set a smaller one: the planner's map updates). The largest legitimate
+# message is a plan at the planner's limits (an hour at 10 Hz, ~1.5 MB).
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
 
 _LOG_LEVELS = {
     logging.DEBUG: Log.Level.DEBUG,

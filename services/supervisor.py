@@ -18,8 +18,9 @@ Watchdog: each child gets a fresh key in ``MANTA_HEARTBEAT_KEY`` and signs its
 heartbeats with it (services.session); a heartbeat counts only if its
 signature checks, its pid is the child's and its count goes up, so another
 process cannot keep a hung child alive. A child is ready when its token is up
-and its first signed heartbeat came (a ``tcp:`` child when its port accepts;
-it is watched by heartbeat once it beats). A running child is killed and
+and a signed heartbeat says its loop is "running" (a ``tcp:`` child when its
+port accepts; it is watched by heartbeat once it beats); until then only
+``start_timeout_s`` applies. A running child is killed and
 restarted when it exits, loses its token or falls silent for
 ``heartbeat_timeout_s``. The first restart after a stable run
 (``stable_after_s``) is immediate, later ones back off (doubling from
@@ -337,6 +338,7 @@ class Child:
     beat_count: int = 0
     token_seen: bool = False
     token_lost: bool = False
+    loop_running: bool = False  # a heartbeat said "running": its loop turns
     rate_limited: bool = False
     starts: deque = field(default_factory=deque)
     threads: list[threading.Thread] = field(default_factory=list)
@@ -416,6 +418,7 @@ class Supervisor:
                     self.service.reject(f"heartbeat/{name} refused: count {beat.count} replayed")
                 return
             child.beat_count = beat.count
+            child.loop_running = child.loop_running or beat.state == "running"
             self.last_heartbeat[name] = time.monotonic()
 
     def status(self) -> msgs.SupervisorStatus:
@@ -558,7 +561,7 @@ class Supervisor:
         with self._lock:
             child.key = bytes.fromhex(key)
             child.beat_count = 0
-            child.token_seen = child.token_lost = False
+            child.token_seen = child.token_lost = child.loop_running = False
             self.last_heartbeat.pop(child.spec.name, None)
             process = self._activate_standby(child, env)
             how = f"(warm standby, pid {process.pid})" if process is not None else ""
@@ -594,8 +597,9 @@ class Supervisor:
             except OSError:
                 return False
         with self._lock:
-            name = child.spec.name
-            return name in self.alive and name in self.last_heartbeat
+            # Up once its loop runs: a service still setting up (opening a link,
+            # looking for a claim) beats "starting" once and is not watched yet.
+            return child.spec.name in self.alive and child.loop_running
 
     @staticmethod
     def _kill_group(process: subprocess.Popen, sig: int) -> None:
@@ -881,6 +885,19 @@ def run(profile: Profile, echo=sys.stdout, install_signals: bool = True) -> int:
     return 0
 
 
+def _code_changed_since(when: float) -> bool:
+    """Whether a source file of an imported module changed after ``when`` (Unix s)."""
+    for module in list(sys.modules.values()):
+        path = getattr(module, "__file__", None)
+        if path:
+            try:
+                if os.stat(path).st_mtime > when:
+                    return True
+            except OSError:
+                continue
+    return False
+
+
 def standby(argv: list[str]) -> int:
     """A warm spare of a child: import its module, wait for the supervisor's go, run it.
 
@@ -897,6 +914,7 @@ def standby(argv: list[str]) -> int:
     # runpy warns that the module it runs as __main__ was imported first: that is the point.
     warnings.filterwarnings("ignore", category=RuntimeWarning, module="runpy")
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # stopped while waiting: just go
+    imported_at = time.time()
     preload: list[str] = []
     if argv[:1] == ["--preload"]:
         preload, argv = [m for m in argv[1].split(",") if m], argv[2:]
@@ -912,6 +930,9 @@ def standby(argv: list[str]) -> int:
     if not line:
         return 0
     os.environ.update(json.loads(line)["env"])
+    if _code_changed_since(imported_at):
+        # Code updated under the running stack: start cold, not on stale modules.
+        os.execv(sys.executable, [sys.executable, *argv])
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)
     os.close(devnull)

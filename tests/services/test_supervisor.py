@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -355,3 +356,52 @@ def test_a_killed_service_comes_back_from_its_warm_standby(tmp_path, hub_endpoin
         text = stop_supervisor(supervisor)
     assert f"(warm standby, pid {spare})" in log.read_text()
     assert "planner exited with code -9; restart in 0.0 s" in text
+
+
+VERSIONED = """
+import logging
+from services.session import run_service
+import versioned_lib
+
+def main(service, args):
+    service.log(logging.INFO, f"code version {versioned_lib.VERSION}")
+    service.spin(lambda: None, period_s=0.1)
+
+if __name__ == "__main__":
+    raise SystemExit(run_service("versioned", "logs its code version", main))
+"""
+
+
+def test_a_standby_whose_code_changed_starts_cold_on_the_new_code(
+    tmp_path, hub_endpoint, wait_until
+):
+    """An update under a running stack: a restart must not run the spare's stale modules."""
+    vehicle = "sup8"
+    (tmp_path / "versioned_svc.py").write_text(VERSIONED)
+    (tmp_path / "versioned_lib.py").write_text("VERSION = 1\n")
+    profile = write_profile_text(
+        tmp_path / "p.toml",
+        hub_endpoint,
+        vehicle,
+        tmp_path / "logs",
+        f"""
+        [[services]]
+        name = "versioned"
+        command = ["{{python}}", "-m", "versioned_svc", "{{zenoh}}"]
+        env = {{ PYTHONPATH = "{tmp_path}:{Path(__file__).resolve().parents[2]}" }}
+        """,
+    )
+    supervisor = start_supervisor(profile)
+    session = observer(hub_endpoint)
+    log = tmp_path / "logs" / "versioned.log"
+    try:
+        first = wait_running(session, vehicle, "versioned", wait_until)
+        assert wait_until(lambda: "--- standby pid" in log.read_text(), timeout_s=20.0)
+        time.sleep(1.0)  # the spare has imported version 1
+        (tmp_path / "versioned_lib.py").write_text("VERSION = 2\n")  # what it imports
+        os.kill(first.pid, signal.SIGKILL)
+        assert wait_until(lambda: "code version 2" in log.read_text(), timeout_s=30.0)
+    finally:
+        session.close()
+        stop_supervisor(supervisor)
+    assert log.read_text().count("code version 1") == 1
