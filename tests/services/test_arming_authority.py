@@ -291,7 +291,10 @@ def test_arms_once_after_a_valid_estimate_and_never_again_on_its_own(rig_factory
     rig.controller.send_signal(signal.SIGCONT)
     assert wait_until(lambda: rig.last() is not None and not rig.last().armed, timeout_s=5.0)
     assert stays_disarmed(rig, 3.0, wait_until)
-    assert "Lost manual control" in rig.last().failsafe or "heartbeat lost" in rig.last().failsafe
+    # Frozen, it also stopped reading: the simulator may have dropped the link (its send
+    # buffer full), and the disarm is then seen when the link is back.
+    reasons = ("Lost manual control", "heartbeat lost", "while the MAVLink link was down")
+    assert any(reason in rig.last().failsafe for reason in reasons), rig.last().failsafe
     assert rig.controller.poll() is None
 
 
