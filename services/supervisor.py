@@ -746,6 +746,11 @@ class Supervisor:
                 if self._is_ready(child):
                     child.state = "running"
                     child.ready_at = now
+                    self.service.event(
+                        msgs.ServiceEvent.INFO,
+                        f"{child.spec.name} is up (pid {child.process.pid})",
+                        restarts=child.restarts,
+                    )
                 elif now - child.started_at > child.spec.start_timeout_s:
                     self._kill(child, signal.SIGKILL)
                 continue

@@ -58,6 +58,7 @@ class FaultRow:
     service: str
     detected_s: float | None
     back_s: float | None
+    up_s: float | None
     data_lost_s: float | None
     decision: str
 
@@ -215,8 +216,10 @@ def fault(watch: Watch, name: str, case: str, spoof=None) -> FaultRow:
                 os.kill(pid, signal.SIGCONT)
             except ProcessLookupError:
                 pass
+    _wait(lambda: watch.first_event(t0, name, ("is up",)) is not None, 60.0)
     detected = watch.first_event(t0, name, ("exited", "heartbeat", "token"))
     back = watch.back_at(t0, name)
+    up = watch.first_event(t0, name, ("is up",))
     decision = detected[1] if detected else "not detected"
     decision = re.sub(r"\s+", " ", decision)
     return FaultRow(
@@ -224,6 +227,7 @@ def fault(watch: Watch, name: str, case: str, spoof=None) -> FaultRow:
         service=name,
         detected_s=round(detected[0] - t0, 3) if detected else None,
         back_s=round(back - t0, 3) if back else None,
+        up_s=round(up[0] - t0, 3) if up else None,
         data_lost_s=None,
         decision=decision,
     )
@@ -252,6 +256,7 @@ def recorder_loss(watch: Watch, out: Path) -> FaultRow:
         service="recorder",
         detected_s=None,
         back_s=round(back - t0, 3) if back else None,
+        up_s=None,
         data_lost_s=round((killed_at - last) / 1e9, 3) if last else None,
         decision=f"file repaired: {complete and is_indexed(current)}, {len(records)} messages",
     )
@@ -288,6 +293,7 @@ def flood(watch: Watch, out: Path) -> FaultRow:
         service="planner",
         detected_s=None,
         back_s=None,
+        up_s=None,
         data_lost_s=None,
         decision=(
             f"1000 empty requests: {errors} error replies, {empty_lines} log line(s); "
@@ -310,6 +316,7 @@ def second_supervisor(profile_path: Path) -> FaultRow:
         service="supervisor",
         detected_s=None,
         back_s=None,
+        up_s=None,
         data_lost_s=None,
         decision=f"exit {result.returncode}: {line[:160]}",
     )
@@ -351,6 +358,7 @@ def kill_supervisor(watch: Watch, supervisor: subprocess.Popen) -> FaultRow:
         service="supervisor",
         detected_s=None,
         back_s=None,
+        up_s=None,
         data_lost_s=None,
         decision=(
             f"{len(pids)} child processes (services and standbys), {len(left)} left after 5 s "
@@ -377,18 +385,20 @@ def write_report(rows: list[FaultRow], out: Path, command: str) -> Path:
         "",
         f"Command: `{command}`; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}.",
-        "detected / back: seconds from the fault to the supervisor's event / to the "
-        "service's new liveliness token; data lost: kill time minus the last recorded "
+        "detected / back / up: seconds from the fault to the supervisor's event / to the "
+        "service's new liveliness token / to its loop running (the supervisor's 'is up' "
+        "event: a signed heartbeat in state running); data lost: kill time minus the last recorded "
         "message. Aims (issue 17): back <= 1.0 s after a SIGKILL, a hang detected "
         "<= 1.5 s, recording loss <= 0.5 s, no orphans. Not run here: the 60 s MAVLink "
         "link cut (the controller's link thread, another part of issue 17).",
         "",
-        "| case | service | detected s | back s | data lost s | decision |",
-        "|---|---|---|---|---|---|",
+        "| case | service | detected s | back s | up s | data lost s | decision |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
             f"| {row.case} | {row.service} | {cell(row.detected_s)} | {cell(row.back_s)} | "
+            f"{cell(row.up_s)} | "
             f"{cell(row.data_lost_s)} | {row.decision.replace('|', '/')} |"
         )
     path = out / "faults.md"
@@ -429,7 +439,7 @@ def run(args) -> int:
             for case in CASES:
                 row = fault(watch, name, case)
                 print(
-                    f"{row.case:<12}{row.service:<12}{row.detected_s}  {row.back_s}  "
+                    f"{row.case:<12}{row.service:<12}{row.detected_s}  {row.back_s}  {row.up_s}  "
                     f"{row.decision}",
                     flush=True,
                 )
