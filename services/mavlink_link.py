@@ -193,6 +193,7 @@ class MavlinkLink:
         self.connects = 0
         self.drops = 0
         self.down_since = 0.0
+        self.handler_errors = 0
         self._heard = False
         self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
 
@@ -318,7 +319,16 @@ class MavlinkLink:
                 )
         if message.get_type() == "HEARTBEAT" and message.type != MAV.MAV_TYPE_GCS:
             self.target_system = message.get_srcSystem() or 1
-        self.on_message(message)
+        try:
+            self.on_message(message)
+        except Exception as exc:  # noqa: BLE001 - one bad message must not end the link
+            self.handler_errors += 1
+            if self.handler_errors <= 3 or self.handler_errors % 1000 == 0:
+                self._log(
+                    logging.ERROR,
+                    f"handling {message.get_type()} failed: {type(exc).__name__}: {exc} "
+                    f"({self.handler_errors} so far)",
+                )
 
     def close(self) -> None:
         self._closing.set()

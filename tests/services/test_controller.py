@@ -351,3 +351,67 @@ def test_body_velocity_and_state_match_the_frames_module_conversion():
             frames.quat_wxyz_to_matrix([q.w, q.x, q.y, q.z]), rotation, atol=1e-12
         )
         assert state.header.stamp_ns == telemetry.received_ns and 0.0 <= age < 1.0
+
+
+def _message(build):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    return mav.parse_buffer(build(mav).pack(mav))[0]
+
+
+def test_readiness_names_what_is_missing_until_the_estimate_is_valid():
+    telemetry = Telemetry()
+    assert telemetry.readiness() == "no autopilot HEARTBEAT"
+    heartbeat = _message(lambda m: m.heartbeat_encode(12, 3, 81, 19, 3))
+    telemetry.update(heartbeat)
+    assert telemetry.readiness() == "no EKF_STATUS_REPORT"
+    # SITL before the yaw alignment: no flags; then constant-position mode (no position)
+    telemetry.update(_message(lambda m: m.ekf_status_report_encode(0, 0, 0, 0, 0, 0)))
+    assert telemetry.readiness().startswith("EKF has no valid attitude/heading")
+    telemetry.update(_message(lambda m: m.ekf_status_report_encode(0xA7, 0, 0, 0, 0, 0)))
+    assert telemetry.readiness() == "EKF has no valid horizontal position"
+    telemetry.update(_message(lambda m: m.ekf_status_report_encode(EKF_GOOD, 0, 0, 0, 0, 0)))
+    assert telemetry.readiness() == "no SYS_STATUS"
+    no_ahrs = SENSORS_GOOD & ~mavlink.MAV_SYS_STATUS_AHRS
+    telemetry.update(
+        _message(
+            lambda m: m.sys_status_encode(
+                SENSORS_GOOD, SENSORS_GOOD, no_ahrs, 0, 16000, 0, 100, 0, 0, 0, 0, 0, 0
+            )
+        )
+    )
+    assert telemetry.readiness() == "SYS_STATUS unhealthy: AHRS"
+    telemetry.update(
+        _message(
+            lambda m: m.sys_status_encode(
+                SENSORS_GOOD, SENSORS_GOOD, SENSORS_GOOD, 0, 16000, 0, 100, 0, 0, 0, 0, 0, 0
+            )
+        )
+    )
+    assert telemetry.readiness() == "no LOCAL_POSITION_NED"
+    telemetry.update(_message(lambda m: m.local_position_ned_encode(0, 1, 2, 3, 0, 0, 0)))
+    assert telemetry.readiness() == "no ATTITUDE"
+    telemetry.update(_message(lambda m: m.attitude_encode(0, 0, 0, 0.5, 0, 0, 0)))
+    assert telemetry.readiness() == ""
+    # The arm state is the HEARTBEAT's; a link loss forgets everything heard
+    telemetry.update(_message(lambda m: m.heartbeat_encode(12, 3, 209, 0, 4)))
+    assert telemetry.sample().armed
+    telemetry.forget()
+    assert not telemetry.sample().armed and telemetry.readiness() == "no autopilot HEARTBEAT"
+
+
+def test_a_link_to_nowhere_never_blocks_a_sender():
+    from services.mavlink_link import MavlinkLink
+
+    stop = threading.Event()
+    logs = []
+    link = MavlinkLink(
+        f"tcp:127.0.0.1:{free_port()}", lambda m: None, lambda level, text: logs.append(text), stop
+    ).start()
+    try:
+        started = time.monotonic()
+        sent = [link.send(lambda mav: mav.heartbeat_send(6, 8, 0, 0, 0)) for _ in range(100)]
+        assert not any(sent) and not link.up
+        assert time.monotonic() - started < 1.0  # generous: nothing waited on a connect
+    finally:
+        link.close()
+    assert any("retrying" in text for text in logs)
