@@ -195,7 +195,9 @@ def test_killed_controller_planner_and_recorder_each_come_back(stack):
     files = stack.recordings()
     assert len(files) == 2  # the killed recorder's file and its successor's
     killed, complete = read_recording(files[0])
-    assert not complete and len(killed) > 1000
+    # The successor repaired the killed file: indexed, the original kept as .bak.
+    assert complete and len(killed) > 1000
+    assert files[0].with_name(files[0].name + ".bak").is_file()
     assert {"manta/simtest/vehicle/state", "manta/simtest/plan/active"} <= {m.topic for m in killed}
     assert wait_until(lambda: len(read_recording(files[1])[0]) > 100, timeout_s=10.0)
 
@@ -214,8 +216,11 @@ def test_down_stops_the_stack_and_view_makes_a_rerun_file(stack, tmp_path):
     assert "Ellipsoids3D:centers" in entities["/world/vehicle/spheres"]
     assert "Ellipsoids3D:centers" in entities["/world/vehicle/arm"]  # joints read over Reach
     assert "LineStrips3D" in entities["/world/path_flown"]
-    assert "LineStrips3D" in entities["/world/plans/1"]
-    assert "LineStrips3D" in entities["/world/corridors/1"]
+    # Plan ids are unique across restarts (wall-clock based), not 1, 2, ...
+    plans = [p for p in entities if p.startswith("/world/plans/") and p.count("/") == 3]
+    corridors = [p for p in entities if p.startswith("/world/corridors/") and p.count("/") == 3]
+    assert plans and all("LineStrips3D" in entities[p] for p in plans)
+    assert corridors and all("LineStrips3D" in entities[p] for p in corridors)
     assert (
         "Boxes3D" in entities["/world/map/box"] and "Ellipsoids3D" in entities["/world/map/sphere"]
     )
