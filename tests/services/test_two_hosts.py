@@ -8,6 +8,7 @@ crosses the veth link through the router, as over a real tether.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -102,8 +103,9 @@ def test_controller_on_the_vehicle_follows_a_plan_made_topside_through_the_route
         assert send.returncode == 0, (send.stdout[-2000:], send.stderr[-2000:], logs)
         assert "arrived" in send.stdout
         # The plan went topside -> vehicle: the controller logged tracking it.
-        assert "tracking plan 1" in (tmp_path / "controller.log").read_text()
-        assert "plan 1:" in (tmp_path / "planner.log").read_text()
+        # (Plan ids are wall-clock based, unique across restarts: not 1, 2, ...)
+        assert re.search(r"tracking plan \d+", (tmp_path / "controller.log").read_text())
+        assert re.search(r"plan \d+:", (tmp_path / "planner.log").read_text())
     finally:
         for process in reversed(processes):
             if process.poll() is None:
