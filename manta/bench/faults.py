@@ -177,7 +177,9 @@ def _all_running(watch: Watch) -> bool:
 def _settle(watch: Watch, stable_s: float, timeout_s: float = 120.0) -> None:
     if not _wait(lambda: _all_running(watch), timeout_s, 0.2):
         raise RuntimeError(f"the stack did not come back within {timeout_s} s: {watch.status()}")
-    time.sleep(stable_s + 0.5)  # stable, so the next restart is immediate
+    # Stable (so the next restart is immediate), and the warm standbys (started 1 s
+    # after each child is up) have had time for their imports.
+    time.sleep(stable_s + 2.5)
 
 
 def fault(watch: Watch, name: str, case: str, spoof=None) -> FaultRow:
