@@ -282,12 +282,15 @@ def flood(watch: Watch, out: Path) -> FaultRow:
         big.map.primitives.add(kind=msgs.Primitive.SPHERE, name=f"s{i}", radius=0.1)
     big_payload, big_encoding = msgs.encode(big)
     publisher = watch.session.declare_publisher(f"manta/{watch.vehicle}/map/update")
+    _wait(lambda: publisher.matching_status.matching, 10.0)
     for _ in range(50):
         publisher.put(big_payload, encoding=big_encoding)
     publisher.undeclare()
     elapsed = time.monotonic() - t0
+    log_path = out / "logs" / "planner.log"
+    _wait(lambda: f"holds {MAX_PRIMITIVES + 1}" in log_path.read_text(errors="replace"), 20.0)
     time.sleep(1.0)
-    log = (out / "logs" / "planner.log").read_text(errors="replace")
+    log = log_path.read_text(errors="replace")
     empty_lines = log.count("start must be set")
     big_lines = log.count(f"holds {MAX_PRIMITIVES + 1} primitives")
     return FaultRow(
