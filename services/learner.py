@@ -222,11 +222,11 @@ def main(service: Service, args) -> None:
 
 
 def train(service: Service, args) -> None:
-    from manta.cli.learn import parse_reference
+    from manta.control.references import reference_named
 
     training = LiveTraining(
         service,
-        parse_reference(args.reference, args.duration),
+        reference_named(args.reference, args.duration),
         args.profile,
         out_dir=Path(args.out),
         seed=args.seed,

@@ -60,20 +60,6 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def parse_reference(text: str, duration_s: float):
-    """The reference a ``--reference`` value names."""
-    from manta.control.references import FAMILIES, family_reference, training_reference
-
-    if text == "training":
-        return training_reference(duration_s=duration_s)
-    family, _, seed = text.partition(":")
-    if family not in FAMILIES or not seed.lstrip("-").isdigit():
-        raise ValueError(
-            f"--reference must be 'training' or FAMILY:SEED with FAMILY in {FAMILIES}, got {text!r}"
-        )
-    return family_reference(family, int(seed), duration_s=duration_s)
-
-
 def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -191,8 +177,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from manta.control.learner import Learner
+    from manta.control.references import reference_named
 
-    reference = parse_reference(args.reference, args.duration)
+    reference = reference_named(args.reference, args.duration)
 
     def progress(message):
         print(message, flush=True)

@@ -365,3 +365,15 @@ def tracking_errors(reference: Reference, poses: np.ndarray) -> dict[str, np.nda
         "vertical": np.abs(delta[:, 2]),
         "yaw": np.abs(wrap_angle(poses[:n, 3] - reference.pose[:n, 3])),
     }
+
+
+def reference_named(text: str, duration_s: float) -> Reference:
+    """The reference a ``--reference`` value names: ``training`` or ``FAMILY:SEED``."""
+    if text == "training":
+        return training_reference(duration_s=duration_s)
+    family, _, seed = text.partition(":")
+    if family not in FAMILIES or not seed.lstrip("-").isdigit():
+        raise ValueError(
+            f"--reference must be 'training' or FAMILY:SEED with FAMILY in {FAMILIES}, got {text!r}"
+        )
+    return family_reference(family, int(seed), duration_s=duration_s)

@@ -3,6 +3,7 @@ import argparse
 import pytest
 
 from manta.cli import learn
+from manta.control.references import reference_named
 
 
 def _parse(argv):
@@ -22,13 +23,13 @@ def test_learn_command_defaults_to_the_cpu_profile_on_the_training_reference():
 
 
 def test_reference_argument_names_a_family_and_seed():
-    ref = learn.parse_reference("helix:4", 10.0)
+    ref = reference_named("helix:4", 10.0)
     assert ref.name == "helix_4" and ref.duration_s == pytest.approx(10.0)
-    assert learn.parse_reference("training", 5.0).family == "training"
+    assert reference_named("training", 5.0).family == "training"
 
 
 def test_unknown_reference_family_is_refused_listing_the_families():
     with pytest.raises(ValueError, match="FAMILY:SEED with FAMILY in"):
-        learn.parse_reference("spiral:1", 10.0)
+        reference_named("spiral:1", 10.0)
     with pytest.raises(ValueError, match="FAMILY:SEED"):
-        learn.parse_reference("helix:x", 10.0)
+        reference_named("helix:x", 10.0)
