@@ -3,7 +3,7 @@
 import argparse
 import sys
 
-from manta.cli import sim
+from sim_bridge import cli as sim
 
 
 def main(argv: list[str] | None = None) -> int:

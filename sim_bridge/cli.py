@@ -1,0 +1,178 @@
+"""``manta sim`` / ``python -m sim_bridge``: serve the simulated BlueROV2 Heavy + Alpha 5 as
+ArduSub would. The simulator owns its entry point (DESIGN: nothing imports upward); the
+``manta`` CLI registers it."""
+
+from __future__ import annotations
+
+import sys
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "sim", help="run the simulator behind an ArduSub-like MAVLink endpoint"
+    )
+    add_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument(
+        "--tcp", default="127.0.0.1:5760", help="TCP server HOST:PORT as SITL offers (empty = none)"
+    )
+    parser.add_argument(
+        "--udp-server",
+        default="",
+        help="UDP server HOST:PORT that answers its last peer (empty = none)",
+    )
+    parser.add_argument(
+        "--udp-client",
+        default="127.0.0.1:14550",
+        help="GCS HOST:PORT to push to, as BlueOS does (empty = none)",
+    )
+    parser.add_argument("--speedup", type=float, default=1.0, help="simulated s per wall s")
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance one control period per MANUAL_CONTROL/RC override frame",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many simulated seconds (default: run until ^C)",
+    )
+    parser.add_argument(
+        "--reach-udp",
+        default="127.0.0.1:6789",
+        help="UDP HOST:PORT where the Alpha 5 speaks its Reach packet protocol (empty = none)",
+    )
+    parser.add_argument(
+        "--zenoh",
+        action="store_true",
+        help="join Zenoh: ground truth, reset, live map updates (manta/<vehicle>/sim/...)",
+    )
+    parser.add_argument("--vehicle", default="sim", help="Zenoh keys are manta/<vehicle>/...")
+    parser.add_argument(
+        "--zenoh-mode", default="peer", choices=("peer", "client"), help="default: peer"
+    )
+    parser.add_argument(
+        "--zenoh-listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:0, a free port)",
+    )
+    parser.add_argument(
+        "--zenoh-connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to dial (repeatable; default the hub tcp/127.0.0.1:7447; '' = none)",
+    )
+    parser.add_argument(
+        "--zenoh-rate",
+        type=float,
+        default=50.0,
+        help="ground-truth rate, Hz of simulated time",
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override an autopilot parameter (repeatable)",
+    )
+
+
+def _host_port(text: str, name: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"{name} must be HOST:PORT with PORT in [0, 65535], got {text!r}")
+    return host, int(port)
+
+
+def _zenoh_config(args):
+    from sim_bridge.zenoh_channel import ZenohChannelConfig
+
+    defaults = ZenohChannelConfig()
+
+    def endpoints(given, default):
+        return default if given is None else tuple(e for e in given if e)
+
+    return ZenohChannelConfig(
+        vehicle=args.vehicle,
+        mode=args.zenoh_mode,
+        listen=endpoints(args.zenoh_listen, defaults.listen),
+        connect=endpoints(args.zenoh_connect, defaults.connect),
+        ground_truth_rate_hz=args.zenoh_rate,
+    )
+
+
+def run(args) -> int:
+    import signal
+
+    from sim_bridge.reach_protocol import ReachArmConfig, ReachArmServer
+    from sim_bridge.simulator import Simulator, SimulatorServer
+    from sim_bridge.transport import TcpServer, UdpClient, UdpServer
+
+    overrides = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
+        overrides[name.strip()] = float(value)
+    transports = []
+    if args.tcp:
+        transports.append(TcpServer(*_host_port(args.tcp, "--tcp")))
+    if args.udp_server:
+        transports.append(UdpServer(*_host_port(args.udp_server, "--udp-server")))
+    if args.udp_client:
+        transports.append(UdpClient(*_host_port(args.udp_client, "--udp-client")))
+    if not transports:
+        raise ValueError("at least one of --tcp, --udp-server, --udp-client is needed")
+    zenoh_config = _zenoh_config(args) if args.zenoh else None
+    reach_address = _host_port(args.reach_udp, "--reach-udp") if args.reach_udp else None
+    simulator = Simulator(params=overrides)
+    arm_server = zenoh_channel = server = None
+    # SIGTERM ends it like ^C: through the finally below, which closes the Zenoh session.
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        if reach_address is not None:
+            host, port = reach_address
+            try:
+                arm_server = ReachArmServer(ReachArmConfig(host=host, port=port), simulator)
+            except OSError as exc:
+                raise ValueError(f"--reach-udp {args.reach_udp}: cannot bind: {exc}") from None
+        if zenoh_config is not None:
+            from sim_bridge.zenoh_channel import ZenohChannel
+
+            zenoh_channel = ZenohChannel(zenoh_config)
+        server = SimulatorServer(
+            simulator,
+            transports,
+            speedup=args.speedup,
+            lockstep=args.lockstep,
+            arm_server=arm_server,
+            zenoh_channel=zenoh_channel,
+        )
+        mode = "lockstep" if args.lockstep else f"real time x{args.speedup:g}"
+        print(f"manta sim: ArduSub (sysid 1, VECTORED_6DOF) in {mode}, serving:")
+        for endpoint in server.endpoints:
+            print(f"  {endpoint}")
+        sys.stdout.flush()
+        server.run(duration=args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if server is not None:
+            server.close()
+        else:
+            for transport in transports:
+                transport.close()
+            if arm_server is not None:
+                arm_server.close()
+            if zenoh_channel is not None:
+                zenoh_channel.close()
+    print("manta sim: stopped")
+    return 0
