@@ -59,7 +59,7 @@ def zenoh_config(listen=(), connect=()) -> zenoh.Config:
 
 
 def _check_request(request) -> tuple[str, dict, int]:
-    from manta.bench.plan import ABLATIONS, METHODS
+    from manta.bench.plan_run import ABLATIONS, METHODS
 
     if not isinstance(request, dict):
         raise ValueError("request: expected a JSON object with method, query, seed")
@@ -80,7 +80,7 @@ class Replica:
     def __init__(self, session: zenoh.Session, jobs: int, replica_id: str | None = None):
         import multiprocessing
 
-        from manta.bench.plan import available_methods
+        from manta.bench.plan_run import available_methods
 
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
             raise ValueError(f"jobs: must be an integer >= 1, got {jobs!r}")
@@ -110,7 +110,7 @@ class Replica:
         except (ValueError, json.JSONDecodeError) as error:
             query.reply_err(str(error))
             return
-        from manta.bench.plan import run_one
+        from manta.bench.plan_run import run_one
 
         with self._lock:
             self.served += 1
@@ -162,7 +162,8 @@ def run_remote(session: zenoh.Session, todo, seed: int, log=print, wait_s: float
 
     Discovery is retried for ``wait_s`` seconds (replicas may still be starting).
     """
-    from manta.bench.plan import _fmt, run_seed
+    from manta.bench.plan_run import fmt as _fmt
+    from manta.bench.plan_run import run_seed
 
     deadline = time.monotonic() + wait_s
     replicas = discover(session)
