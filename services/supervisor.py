@@ -66,6 +66,8 @@ from services.session import (
 READY_KINDS = ("liveliness", "tcp", "none")
 # A running child gets its warm standby this long after it became ready.
 STANDBY_AFTER_S = 1.0
+STANDBY_LOG_LINE = "(warm standby, pid"
+STANDBY_COLD_LINE = "standby: its imported code changed since it started"
 PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
 
 
@@ -564,7 +566,7 @@ class Supervisor:
             child.token_seen = child.token_lost = child.loop_running = False
             self.last_heartbeat.pop(child.spec.name, None)
             process = self._activate_standby(child, env)
-            how = f"(warm standby, pid {process.pid})" if process is not None else ""
+            how = f"{STANDBY_LOG_LINE} {process.pid})" if process is not None else ""
             if process is None:
                 process = self._popen(child, child.argv, env, subprocess.DEVNULL)
             child.process = process
@@ -937,6 +939,7 @@ def standby(argv: list[str]) -> int:
     os.environ.update(json.loads(line)["env"])
     if _code_changed_since(imported_at):
         # Code updated under the running stack: start cold, not on stale modules.
+        print(f"{STANDBY_COLD_LINE}; starting cold", flush=True)
         os.execv(sys.executable, [sys.executable, *argv])
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)

@@ -182,7 +182,18 @@ def _settle(watch: Watch, stable_s: float, timeout_s: float = 120.0) -> None:
     time.sleep(stable_s + 2.5)
 
 
-def fault(watch: Watch, name: str, case: str, spoof=None) -> FaultRow:
+def how_started(log_path: Path) -> str:
+    """How the latest start in a service's log came about: warm standby or cold."""
+    from services.supervisor import STANDBY_COLD_LINE, STANDBY_LOG_LINE
+
+    text = log_path.read_text(errors="replace") if log_path.is_file() else ""
+    last = text.rsplit("--- start ", 1)[-1]
+    if STANDBY_LOG_LINE not in last.split("\n", 1)[0]:
+        return "cold start"
+    return "cold start: code changed" if STANDBY_COLD_LINE in last else "warm standby"
+
+
+def fault(watch: Watch, name: str, case: str, spoof=None, log_dir: Path | None = None) -> FaultRow:
     from manta import msgs
 
     status = watch.status()
@@ -224,6 +235,8 @@ def fault(watch: Watch, name: str, case: str, spoof=None) -> FaultRow:
     up = watch.first_event(t0, name, ("is up",))
     decision = detected[1] if detected else "not detected"
     decision = re.sub(r"\s+", " ", decision)
+    if log_dir is not None:
+        decision += f"; {how_started(log_dir / f'{name}.log')}"
     return FaultRow(
         case=case + ("+spoof" if spoof else ""),
         service=name,
@@ -442,7 +455,7 @@ def run(args) -> int:
             names = [n for n in names if n in args.services.split(",")]
         for name in names:
             for case in CASES:
-                row = fault(watch, name, case)
+                row = fault(watch, name, case, log_dir=out / "logs")
                 print(
                     f"{row.case:<12}{row.service:<12}{row.detected_s}  {row.back_s}  {row.up_s}  "
                     f"{row.decision}",
@@ -451,7 +464,7 @@ def run(args) -> int:
                 rows.append(row)
                 _settle(watch, args.stable)
         if "planner" in names:
-            rows.append(fault(watch, "planner", "hang", spoof=True))
+            rows.append(fault(watch, "planner", "hang", spoof=True, log_dir=out / "logs"))
             _settle(watch, args.stable)
             rows.append(flood(watch, out))
         if "recorder" in names:
