@@ -18,7 +18,8 @@ that is right for it fixed here, before any run (``CLASSES``):
    0.09..0.12 m (so chi >= delta_exec even after the ESDF's interpolation error, at most
    half a voxel diagonal, 0.07 m). Right: RETAINED_SUFFIX_CLEAR.
 3. ``debris``: a sphere (r = 0.15..0.30 m) on the suffix ahead, past the last designed
-   bottleneck, where the free water leaves >= 0.9 m around it. Right: REPAIRED_DIRECT.
+   bottleneck, with a free ball of 0.4 m (> r_UVMS) beside it on one side of the path (so a
+   way round exists). Right: REPAIRED_DIRECT.
 4. ``closed_passage`` (E2, E4 only, the environments with a second route): a box filling
    the active bottleneck ahead while the vehicle is committed to its branch (past the rock
    head in E2, inside the block in E4), so that going forward is impossible and the way
@@ -165,7 +166,7 @@ RISK_ILL_POSED_REASON = (
     "E1/E3: every route passes every bottleneck, so an uncertain region over the active one "
     "leaves no certified repair; the expected class cannot occur"
 )
-CASES_PER_CLASS = 30
+CASES_PER_CLASS = 40
 THREAD_VARIABLES = (
     "NUMBA_NUM_THREADS",
     "OMP_NUM_THREADS",
@@ -177,7 +178,8 @@ QUICK_CASES = 3
 # Construction constants [m]
 FAR_MARGIN = 0.3  # box of a far sphere misses every envelope ball by this much
 TOUCH_GAP = (0.09, 0.12)  # true surface gap of a touching sphere to the densified suffix
-DEBRIS_ROOM = 0.9  # free water beyond a debris sphere's surface
+DEBRIS_ROOM = 0.4  # a free ball this big (> r_UVMS = 0.325 m) fits beside a debris sphere
+DEBRIS_SIDE_GAP = 0.05  # ... this far off the sphere's surface, on one side of the path
 DEBRIS_AHEAD = 1.0  # debris at least this far (arc length) ahead of the vehicle
 CLOSURE_AHEAD = 0.9  # a closure box / risk region at least this far ahead
 WALL_AHEAD = 1.2  # a closing wall at least this far ahead of the vehicle (x)
@@ -421,8 +423,8 @@ def build_scenario(cls: int, phase: str, env, plan, uvms, monitor_params, check_
             for j in rng.permutation(js)[:20]:
                 r = float(rng.uniform(0.15, 0.30))
                 p = plan.base[j, :3] + rng.uniform(-0.08, 0.08, 3)
-                room = env.map.signed_distance(p[None])[0] - r
-                if room < DEBRIS_ROOM:
+                room = _side_room(env.map, plan.base, int(j), p, r)
+                if room is None:
                     continue
                 if _sphere_gap(centres[k], radii, p, r) < 0.3:
                     continue
@@ -431,28 +433,24 @@ def build_scenario(cls: int, phase: str, env, plan, uvms, monitor_params, check_
                     int(k),
                     MapUpdate(add=(sph,)),
                     _spec(sph),
-                    f"sphere r={r:.2f} m on sample {j} ({s[j] - s[k]:.2f} m ahead), "
-                    f"{room:.2f} m of free water around it",
+                    f"sphere r={r:.2f} m on sample {j} ({s[j] - s[k]:.2f} m ahead), a free "
+                    f"{DEBRIS_ROOM} m ball beside it ({room})",
                 )
         raise IllPosed(
             "no plan sample past the last bottleneck with room around a debris sphere "
             "ahead of the vehicle"
         )
 
-    if cls in (4, 6):
+    if cls == 4:
+        commit = COMMIT_X.get(env.name)
+        if commit is None:
+            raise IllPosed(f"{env.name}: no second route to branch to")
         if not crossings:
             raise IllPosed("the plan goes through none of the designed bottlenecks")
         for k in order:
-            ahead = [c for c in crossings if c[0] >= s[k] + CLOSURE_AHEAD]
-            if not ahead:
-                continue
-            _, ps, kp = ahead[0]
-            if cls == 4:
-                commit = COMMIT_X.get(env.name)
-                if commit is None:
-                    raise IllPosed(f"{env.name}: no second route to branch to")
+            x = plan.base[k, 0]
+            for _, ps, _ in crossings:
                 station = ps.center + CLOSURE_SHIFT[env.name] * ps.direction
-                x = plan.base[k, 0]
                 if not (commit <= x <= station[0] - CLOSURE_AHEAD):
                     continue
                 size = np.abs(ps.direction) * 0.3 + np.abs(ps.width_axis) * (ps.width + 0.6)
@@ -467,6 +465,19 @@ def build_scenario(cls: int, phase: str, env, plan, uvms, monitor_params, check_
                     f"box closing {ps.name} at x={station[0]:.2f} m, vehicle at "
                     f"x={x:.2f} m (committed past x={commit})",
                 )
+        raise IllPosed(
+            f"no plan sample with the vehicle committed to its branch (x >= {commit} m) and "
+            f"at least {CLOSURE_AHEAD} m before the closure in the progress window"
+        )
+
+    if cls == 6:
+        if not crossings:
+            raise IllPosed("the plan goes through none of the designed bottlenecks")
+        for k in order:
+            ahead = [c for c in crossings if c[0] >= s[k] + CLOSURE_AHEAD]
+            if not ahead:
+                continue
+            _, ps, _ = ahead[0]
             half = (
                 np.abs(ps.direction) * 0.5
                 + np.abs(ps.width_axis) * (ps.width / 2 + 0.25)
@@ -491,9 +502,8 @@ def build_scenario(cls: int, phase: str, env, plan, uvms, monitor_params, check_
                 f"risk sigma={sigma:.2f} m over {ps.name} (plan clearance there "
                 f"{phi_in:.2f} m), {ahead[0][0] - s[k]:.2f} m ahead",
             )
-        what = "committed to its branch and" if cls == 4 else ""
         raise IllPosed(
-            f"no plan sample with the vehicle {what} at least {CLOSURE_AHEAD} m before a "
+            f"no plan sample with the vehicle at least {CLOSURE_AHEAD} m before a "
             "bottleneck in the progress window"
         )
 
@@ -515,6 +525,24 @@ def build_scenario(cls: int, phase: str, env, plan, uvms, monitor_params, check_
             )
         raise IllPosed("no room for a wall between the vehicle and the terminal base")
     raise ValueError(f"class {cls}: unknown; known {sorted(CLASSES)}")
+
+
+def _side_room(map_, base, j: int, p, r: float) -> str | None:
+    """The side of the path (left, right, above, below) at sample ``j`` where a free ball of
+    DEBRIS_ROOM fits DEBRIS_SIDE_GAP off a sphere (p, r), or None."""
+    t = base[min(j + 1, len(base) - 1), :3] - base[max(j - 1, 0), :3]
+    t = t / max(np.linalg.norm(t), 1e-9)
+    left = np.cross([0.0, 0.0, 1.0], t)
+    if np.linalg.norm(left) < 1e-6:  # a vertical path (E3's shaft): any horizontal side
+        left = np.array([0.0, 1.0, 0.0])
+    left /= np.linalg.norm(left)
+    up = np.cross(t, left)
+    sides = {"left": left, "right": -left, "above": up, "below": -up}
+    for name, n in sides.items():
+        q = np.asarray(p) + n * (r + DEBRIS_SIDE_GAP + DEBRIS_ROOM)
+        if map_.signed_distance(q[None])[0] >= DEBRIS_ROOM:
+            return name
+    return None
 
 
 def _spec(item) -> dict:
@@ -607,6 +635,9 @@ def _measure(case: dict, seed: int, baselines: bool) -> dict:
     out: dict = {"nominal_time": time.perf_counter() - t, "nominal_ok": bool(plan.ok)}
     if not plan.ok:
         raise IllPosed(f"the nominal plan failed: {plan.stage}: {plan.detail}")
+    # EXACT: Layer 1 found the route in L (phi_base >= delta_b); DEGRADED: only in the
+    # relaxed set (phi_fallback)
+    out["nominal_layer1"] = plan.passage.status.value
     uvms = planner.uvms
     params = MonitorParams()
     ref = planner.params.refinement
@@ -733,6 +764,7 @@ def _scratch(new_map, base, w_T_g, uvms, seed, case_id) -> dict:  # noqa: N803
         )
     return dict(
         scratch_time=elapsed,
+        scratch_layer1=answer.passage.status.value,
         scratch_success=bool(answer.task_success),
         scratch_reason=None if answer.task_success else f"tool error {answer.tool_error:.3f} m",
         scratch_min_clearance=float(answer.min_clearance),
@@ -989,8 +1021,10 @@ CSV_COLUMNS = (
     "executed_certified",
     "invalid_edges",
     "unknown_edges",
+    "nominal_layer1",
     "scratch_ms",
     "scratch_success",
+    "scratch_layer1",
     "rrt_ms",
     "rrt_success",
     "scratch_ratio",
@@ -1220,6 +1254,31 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
             if r["scratch_ms"] != "–"
         ],
     )
+    phase_rows = []
+    for c, spec in CLASSES.items():
+        cells = []
+        for phase in ("stowed", "deploying"):
+            rs = [
+                r
+                for r in records
+                if r["class"] == c and r["phase"] == phase and not r.get("ill_posed")
+            ]
+            cells.append(_pct(r.get("right") for r in rs))
+        if any(cell != "–" for cell in cells):
+            phase_rows.append([f"{c} {spec.name}", *cells])
+    phase_table = _table(("Class", "Right, arm stowed", "Right, arm deploying"), phase_rows)
+    envs = sorted({r["env"] for r in records})
+    env_rows = []
+    for c, spec in CLASSES.items():
+        cells = []
+        for e in envs:
+            rs = [
+                r for r in records if r["class"] == c and r["env"] == e and not r.get("ill_posed")
+            ]
+            cells.append(_pct(r.get("right") for r in rs))
+        if any(cell != "–" for cell in cells):
+            env_rows.append([f"{c} {spec.name}", *cells])
+    env_table = _table(["Class"] + [f"Right, {e}" for e in envs], env_rows)
     ill = [r for r in records if r.get("ill_posed")]
     ill_text = (
         "\n".join(
@@ -1235,7 +1294,10 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
     wrong_text = (
         "\n".join(
             f"- `{r['case']}` ({r['query']}, {r['phase']}, progress {r['progress']:.2f}): expected "
-            f"{'/'.join(r['right_decisions'])}, got {r['decision']} — {r.get('reason', '')[:300]}"
+            f"{'/'.join(r['right_decisions'])}, got {r['decision']} (nominal Layer 1 "
+            f"{r.get('nominal_layer1')}; scratch MANTA from the held pose "
+            f"{'succeeded' if r.get('scratch_success') else 'failed'}, Layer 1 "
+            f"{r.get('scratch_layer1')}) — {r.get('reason', '')[:240]}"
             for r in wrong
         )
         or "none"
@@ -1284,6 +1346,12 @@ map and within the task tolerance. "Not cert. executed": what the vehicle would 
 {conf}
 
 ![confusion](confusion.png)
+
+By arm phase at the update and by environment:
+
+{phase_table}
+
+{env_table}
 
 ## Clearances (hold pose, arm recovery, repaired plan)
 
