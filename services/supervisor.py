@@ -768,7 +768,15 @@ class Supervisor:
                 token_lost = child.token_lost
                 last = self.last_heartbeat.get(child.spec.name, child.ready_at)
             if token_lost:
-                self._kill_now(child, "lost its liveliness token", msgs.ServiceEvent.SILENT)
+                # A dying process's token goes as its sockets close, a moment before it
+                # can be reaped: report an exit as an exit.
+                try:
+                    code = child.process.wait(timeout=0.2)
+                except subprocess.TimeoutExpired:
+                    self._kill_now(child, "lost its liveliness token", msgs.ServiceEvent.SILENT)
+                    continue
+                child.last_exit_code = code
+                self._schedule_restart(child, f"exited with code {code}", msgs.ServiceEvent.EXITED)
                 continue
             timeout = child.spec.heartbeat_timeout_s
             if self._watched_by_heartbeat(child) and now - last > timeout:
