@@ -66,7 +66,7 @@ from manta.model import frames
 from services import policy_law
 from services.mavlink_link import CommandTracker, MavlinkLink, result_name
 from services.reach_arm import ReachArmConfig, ReachArmLink, parse_address
-from services.session import Service, run_service
+from services.session import Service, restarts, run_service
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402 - MAVLINK20 must be set before the import
@@ -1189,11 +1189,21 @@ class Controller:
 
 
 def main(service: Service, args) -> None:
+    arm_mode = args.arm or ""
+    if arm_mode and restarts():
+        # --arm is the operator's request for the stack's first start; a restarted
+        # controller must not turn it into a re-arm after a disarm (issue 17, defect 1)
+        service.log(
+            logging.WARNING,
+            f"restart {restarts()} by the supervisor: --arm {arm_mode} is not repeated; the "
+            "vehicle arms again only on an explicit ARM (vehicle/request)",
+        )
+        arm_mode = ""
     config = ControllerConfig(
         mavlink=args.mavlink,
         pilot_input=args.pilot_input,
         stick_us=args.stick_us,
-        arm_mode=args.arm or "",
+        arm_mode=arm_mode,
         reach=args.reach_udp,
         command_arm=args.command_arm,
         realtime_priority=args.realtime_priority,

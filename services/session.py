@@ -55,6 +55,17 @@ DEFAULT_HUB = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
 HEARTBEAT_PERIOD_S = 0.2
 HEARTBEAT_KEY_ENV = "MANTA_HEARTBEAT_KEY"
+RESTARTS_ENV = "MANTA_RESTARTS"  # how often the supervisor restarted this child (0: first)
+
+
+def restarts() -> int:
+    """How often the supervisor has restarted this process (0 when run by hand)."""
+    try:
+        return max(0, int(os.environ.get(RESTARTS_ENV, "0")))
+    except ValueError:
+        return 0
+
+
 MAC_SIZE = 16
 # Payload cap: a subscriber or queryable refuses a larger payload before decoding it
 # (a service may set a smaller one: the planner's map updates). The largest legitimate

@@ -57,6 +57,7 @@ from manta import msgs
 from services.keys import Keys, check_name
 from services.session import (
     HEARTBEAT_KEY_ENV,
+    RESTARTS_ENV,
     Service,
     ZenohProfile,
     new_heartbeat_key,
@@ -559,6 +560,9 @@ class Supervisor:
             **dict(child.spec.env),
             HEARTBEAT_KEY_ENV: key,
             "MANTA_SERVICE": child.spec.name,
+            # a restarted child knows it: what the profile asked of its first start (the
+            # controller's --arm) is not repeated without the operator (services.session)
+            RESTARTS_ENV: str(child.restarts),
         }
         with self._lock:
             child.key = bytes.fromhex(key)

@@ -415,3 +415,30 @@ def test_manta_send_mavlink_waits_for_the_estimate_and_never_drives_a_disarmed_v
         assert "the vehicle disarmed" in text and "not streaming setpoints" in text, text
     finally:
         link.close()
+
+
+def test_a_controller_the_supervisor_restarted_does_not_repeat_the_arm_of_its_first_start(
+    rig_factory, wait_until
+):
+    """Defect 1 (restart): ``--arm`` is the operator's request for the first start; a
+    controller restarted by the supervisor (MANTA_RESTARTS > 0) leaves a disarmed vehicle
+    disarmed until an explicit ARM."""
+    rig = rig_factory("arm6", speedup=2.0)
+    log = open(rig.tmp_path / "restarted.log", "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen(
+        rig.controller_command(extra=("--arm", "STABILIZE")),
+        cwd=ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "MANTA_RESTARTS": "1"},
+    )
+    rig.procs.append(proc)
+    try:
+        assert wait_until(lambda: rig.last() is not None and rig.last().estimate_valid, 40)
+        assert stays_disarmed(rig, 4.0, wait_until)
+        assert "--arm STABILIZE is not repeated" in rig.log_text("restarted")
+        reply = rig.request(msgs.VehicleRequest.ARM)  # the operator's explicit request
+        assert reply.ok and reply.armed, reply.error
+        assert wait_until(lambda: rig.last().armed, timeout_s=15)
+    finally:
+        log.close()
