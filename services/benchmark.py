@@ -29,7 +29,7 @@ import numpy as np
 import zenoh
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 from services.session import ZenohProfile, sequence_of
 
 AIM_P99_MS = 2.0

@@ -62,11 +62,12 @@ from manta import msgs_convert as convert
 from manta.control.pd import PDController, PDParams
 from manta.control.references import Reference, body_velocities
 from manta.control.vehicle import Observation
+from manta.liveness import restarts
 from manta.model import frames
 from services import policy_law
 from services.mavlink_link import CommandTracker, MavlinkLink, result_name
 from services.reach_arm import ReachArmConfig, ReachArmLink, parse_address
-from services.session import Service, restarts, run_service
+from services.session import Service, run_service
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402 - MAVLINK20 must be set before the import

@@ -29,14 +29,11 @@ machines: ``mode="client"`` connected to a router.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import hmac
 import json
 import logging
 import os
 import re
 import signal
-import struct
 import sys
 import threading
 import time
@@ -49,24 +46,17 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message import Message
 
 from manta import msgs
-from services.keys import Keys, check_name
+from manta.keys import Keys, check_name
+from manta.liveness import (
+    HEARTBEAT_PERIOD_S,
+    MAC_SIZE,
+    SEQUENCE,
+    heartbeat_attachment,
+    take_heartbeat_key,
+)
 
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
-HEARTBEAT_PERIOD_S = 0.2
-HEARTBEAT_KEY_ENV = "MANTA_HEARTBEAT_KEY"
-RESTARTS_ENV = "MANTA_RESTARTS"  # how often the supervisor restarted this child (0: first)
-
-
-def restarts() -> int:
-    """How often the supervisor has restarted this process (0 when run by hand)."""
-    try:
-        return max(0, int(os.environ.get(RESTARTS_ENV, "0")))
-    except ValueError:
-        return 0
-
-
-MAC_SIZE = 16
 # Payload cap: a subscriber or queryable refuses a larger payload before decoding it
 # (a service may set a smaller one: the planner's map updates). The largest legitimate
 # message is a plan at the planner's limits (an hour at 10 Hz, ~1.5 MB).
@@ -169,9 +159,6 @@ def profile_from_args(args: argparse.Namespace) -> ZenohProfile:
     )
 
 
-SEQUENCE = struct.Struct("<Q")
-
-
 def sequence_of(sample) -> int | None:
     """The publisher's per-key sequence number a sample carries as attachment (None if absent).
 
@@ -184,38 +171,6 @@ def sequence_of(sample) -> int | None:
     if len(raw) not in (SEQUENCE.size, SEQUENCE.size + MAC_SIZE):
         return None
     return SEQUENCE.unpack_from(raw)[0]
-
-
-def heartbeat_mac(key: bytes, payload: bytes) -> bytes:
-    """The signature a heartbeat carries: HMAC-SHA256 of its payload, truncated to 16 bytes."""
-    return hmac.new(key, payload, hashlib.sha256).digest()[:MAC_SIZE]
-
-
-def new_heartbeat_key() -> str:
-    """A fresh key for one child's life (hex, as it travels in ``MANTA_HEARTBEAT_KEY``)."""
-    return os.urandom(16).hex()
-
-
-def take_heartbeat_key() -> bytes | None:
-    """This process's heartbeat key, removed from the environment so its children do not
-    inherit it (None when no supervisor started it)."""
-    text = os.environ.pop(HEARTBEAT_KEY_ENV, "")
-    try:
-        return bytes.fromhex(text) if text else None
-    except ValueError:
-        return None
-
-
-def verify_heartbeat(sample, key: bytes) -> msgs.Heartbeat:
-    """The heartbeat of a sample signed with ``key``; ValueError saying why it does not count."""
-    attachment = sample.attachment
-    raw = attachment.to_bytes() if attachment is not None else b""
-    if len(raw) != SEQUENCE.size + MAC_SIZE:
-        raise ValueError("heartbeat is not signed")
-    payload = sample.payload.to_bytes()
-    if not hmac.compare_digest(raw[SEQUENCE.size :], heartbeat_mac(key, payload)):
-        raise ValueError("heartbeat signature does not match the child's key")
-    return msgs.decode(payload, str(sample.encoding), expected=msgs.Heartbeat)
 
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\b(?:nan|inf)\b", re.I)
@@ -316,9 +271,7 @@ class Publisher:
         # Log and event publishers are shared by callback threads: keep the sequence gap-free.
         with self._lock:
             self.sequence += 1
-            attachment = SEQUENCE.pack(self.sequence)
-            if mac_key is not None:
-                attachment += heartbeat_mac(mac_key, payload)
+            attachment = heartbeat_attachment(self.sequence, mac_key, payload)
             self._publisher.put(
                 payload,
                 encoding=self.encoding,
@@ -328,52 +281,6 @@ class Publisher:
 
     def undeclare(self) -> None:
         self._publisher.undeclare()
-
-
-class SignedHeartbeat:
-    """A liveliness token and a signed heartbeat for a process that is not a :class:`Service`
-    (the simulator's side channel): call :meth:`poll` from the process's own loop.
-
-    ``name`` defaults to ``MANTA_SERVICE`` (the name the supervisor started it under).
-    """
-
-    def __init__(self, session: zenoh.Session, keys: Keys, name: str | None = None) -> None:
-        self.name = check_name("service", name or os.environ.get("MANTA_SERVICE", "sim"))
-        self._key = take_heartbeat_key()
-        self._token = session.liveliness().declare_token(keys.alive(self.name))
-        zpub = session.declare_publisher(
-            keys.heartbeat(self.name), encoding=msgs.encoding_for(msgs.Heartbeat)
-        )
-        self._publisher = Publisher(session, zpub, msgs.Heartbeat)
-        self.count = 0
-        self._next = 0.0
-
-    def beat(self, state: str = "running") -> None:
-        self.count += 1
-        self._publisher.put(
-            msgs.Heartbeat(
-                header=msgs.header(self.name, seq=self.count),
-                service=self.name,
-                pid=os.getpid(),
-                count=self.count,
-                state=state,
-            ),
-            mac_key=self._key,
-        )
-
-    def poll(self) -> None:
-        """Beat if a heartbeat period has passed since the last one."""
-        now = time.monotonic()
-        if now >= self._next:
-            self._next = now + HEARTBEAT_PERIOD_S
-            self.beat()
-
-    def undeclare(self) -> None:
-        for entity in (self._publisher, self._token):
-            try:
-                entity.undeclare()
-            except Exception:  # noqa: BLE001 - closing goes on
-                pass
 
 
 @dataclass

@@ -54,15 +54,9 @@ from pathlib import Path
 import zenoh
 
 from manta import msgs
-from services.keys import Keys, check_name
-from services.session import (
-    HEARTBEAT_KEY_ENV,
-    RESTARTS_ENV,
-    Service,
-    ZenohProfile,
-    new_heartbeat_key,
-    verify_heartbeat,
-)
+from manta.keys import Keys, check_name
+from manta.liveness import HEARTBEAT_KEY_ENV, RESTARTS_ENV, new_heartbeat_key, verify_heartbeat
+from services.session import Service, ZenohProfile
 
 READY_KINDS = ("liveliness", "tcp", "none")
 # A running child gets its warm standby this long after it became ready.
@@ -81,7 +75,7 @@ class ServiceSpec:
     ready: "liveliness" (its token ``alive/<name>`` and a signed heartbeat),
     "tcp:HOST:PORT" (a port that accepts) or "none". heartbeat_timeout_s:
     restart after this much silence (0 turns it off); services beat every
-    0.2 s (services.session.HEARTBEAT_PERIOD_S). preload: modules its warm
+    0.2 s (manta.liveness.HEARTBEAT_PERIOD_S). preload: modules its warm
     standby imports beyond the command's own (what it imports lazily, e.g.
     ``sim_bridge.simulator``), so a restart skips them.
     """

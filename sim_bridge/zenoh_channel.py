@@ -34,14 +34,18 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import queue
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import zenoh
 
 from manta import msgs
+from manta.keys import Keys, check_name
+from manta.liveness import HEARTBEAT_PERIOD_S, heartbeat_attachment, take_heartbeat_key
 from manta.msgs_convert import array3, map_to_msg, primitives_from_map_msg, vec3
 from manta.world.map import Map
 from manta.world.primitives import Aabb
@@ -54,6 +58,54 @@ RESET_ANSWER_TIMEOUT_S = 5.0
 MAX_PENDING = 64
 # The world of a plant built without a map: bounds far outside any scene.
 _UNBOUNDED = Aabb((-1e3, -1e3, -1e3), (1e3, 1e3, 1e3))
+
+
+class SignedHeartbeat:
+    """A liveliness token and a signed heartbeat from the simulator's own loop (``poll``):
+    the supervisor restarts a simulator that hangs or is stopped (``manta.liveness``).
+
+    ``name`` defaults to ``MANTA_SERVICE`` (the name the supervisor started it under).
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys, name: str | None = None) -> None:
+        self.name = check_name("service", name or os.environ.get("MANTA_SERVICE", "sim"))
+        self._key = take_heartbeat_key()
+        self._session = session
+        self._token = session.liveliness().declare_token(keys.alive(self.name))
+        self._publisher = session.declare_publisher(
+            keys.heartbeat(self.name), encoding=zenoh.Encoding(msgs.encoding_for(msgs.Heartbeat))
+        )
+        self.count = 0
+        self._next = 0.0
+
+    def beat(self, state: str = "running") -> None:
+        self.count += 1
+        payload = msgs.Heartbeat(
+            header=msgs.header(self.name, seq=self.count),
+            service=self.name,
+            pid=os.getpid(),
+            count=self.count,
+            state=state,
+        ).SerializeToString()
+        self._publisher.put(
+            payload,
+            attachment=heartbeat_attachment(self.count, self._key, payload),
+            timestamp=self._session.new_timestamp(),
+        )
+
+    def poll(self) -> None:
+        """Beat if a heartbeat period has passed since the last one."""
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + HEARTBEAT_PERIOD_S
+            self.beat()
+
+    def undeclare(self) -> None:
+        for entity in (self._publisher, self._token):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - closing goes on
+                pass
 
 
 @dataclass(frozen=True)
@@ -214,9 +266,6 @@ class ZenohChannel:
             self._reset_queryable = self.session.declare_queryable(self.reset_key, self._on_reset)
             # Liveliness and a signed heartbeat from the simulator loop (poll): the
             # supervisor restarts a simulator that hangs or is stopped.
-            from services.keys import Keys
-            from services.session import SignedHeartbeat
-
             self._alive = SignedHeartbeat(self.session, Keys(c.vehicle))
         except Exception:
             self.session.close()

@@ -137,7 +137,7 @@ def sim_stack(vehicle: str = "sim", controller_args=(), log_dir=None):
 
 def run_live(args, reference, progress):
     """The trials through a learner service against a live controller; the LearningResult."""
-    from services.keys import Keys
+    from manta.keys import Keys
     from services.learner import LiveTraining
     from services.live_vehicle import LiveVehicleConfig
     from services.session import Service, ZenohProfile

@@ -90,7 +90,7 @@ def _send_through_stack(args) -> int:
 
     from manta import msgs
     from manta import msgs_convert as convert
-    from services.keys import Keys
+    from manta.keys import Keys
     from services.session import ZenohProfile
     from services.supervisor import load_profile
 

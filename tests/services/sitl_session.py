@@ -30,7 +30,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from manta import msgs  # noqa: E402
-from services.keys import Keys  # noqa: E402
+from manta.keys import Keys  # noqa: E402
 from services.session import ZenohProfile  # noqa: E402
 
 HUB = "tcp/127.0.0.1:7447"

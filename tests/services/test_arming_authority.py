@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 
 from .conftest import free_port
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from manta import msgs
+from manta.keys import Keys
 from manta.model import frames
 from services.controller import (
     SUB_MODES,
@@ -25,7 +26,6 @@ from services.controller import (
     pwm_of_channels,
     reference_of_plan,
 )
-from services.keys import Keys
 from services.session import Service
 
 

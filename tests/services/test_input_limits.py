@@ -13,7 +13,7 @@ import time
 import pytest
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 from services.planner import MAX_MAP_BYTES, MAX_PRIMITIVES, validate_request
 from services.session import Service
 

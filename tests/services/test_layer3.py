@@ -12,10 +12,10 @@ import pytest
 from manta import msgs
 from manta import msgs_convert as convert
 from manta.bench.queries import benchmark_queries, build_environment
+from manta.keys import Keys
 from manta.world.map import MapUpdate
 from manta.world.primitives import Box, Sphere
 from services.controller import reference_of_plan
-from services.keys import Keys
 from services.planner import PlannerConfig, PlannerService
 from services.session import Service
 from tests.services.test_planner import ask

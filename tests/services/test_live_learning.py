@@ -17,7 +17,7 @@ from manta.control.learner import Rollout
 from manta.control.mcpilco import learning_profile
 from manta.control.policy import PolicyParams, TrackingPolicy
 from manta.control.references import training_reference
-from services.keys import Keys
+from manta.keys import Keys
 from services.learner import LiveTraining
 from services.live_vehicle import LiveVehicle, LiveVehicleConfig, LiveVehicleError
 from services.session import Service, ZenohProfile

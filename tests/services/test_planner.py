@@ -11,9 +11,9 @@ import pytest
 
 from manta import msgs
 from manta import msgs_convert as convert
+from manta.keys import Keys
 from manta.model import load_uvms
 from manta.world.map import Map
-from services.keys import Keys
 from services.monitor import monitor_status
 from services.planner import (
     DEFAULT_MAP,

@@ -17,9 +17,9 @@ from manta.control.pd import PDController
 from manta.control.policy import PolicyParams, TrackingPolicy
 from manta.control.references import Reference
 from manta.control.vehicle import Observation
+from manta.keys import Keys
 from manta.model import frames
 from services import policy_law
-from services.keys import Keys
 from services.session import ZenohProfile
 
 

@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 from services.recorder import Recorder, RecorderConfig, read_recording
 from services.session import Service
 

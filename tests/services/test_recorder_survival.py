@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 from services.recorder import is_indexed
 from services.session import Service
 

@@ -7,7 +7,7 @@ import threading
 import pytest
 
 from manta import msgs
-from services.keys import Keys
+from manta.keys import Keys
 from services.session import Service, ZenohProfile
 
 

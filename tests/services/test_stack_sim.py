@@ -25,7 +25,7 @@ import zenoh
 
 from manta import msgs
 from manta.cli import down, view
-from services.keys import Keys
+from manta.keys import Keys
 from services.recorder import read_recording
 from services.session import ZenohProfile
 from services.supervisor import PROFILE_DIR

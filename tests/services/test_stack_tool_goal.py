@@ -22,7 +22,7 @@ import zenoh
 from manta import msgs
 from manta import msgs_convert as convert
 from manta.cli import view
-from services.keys import Keys
+from manta.keys import Keys
 from services.session import ZenohProfile
 from tests.services.conftest import wait_until
 from tests.services.test_stack_sim import rrd_entities, sim_profile_for_test

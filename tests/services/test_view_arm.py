@@ -9,8 +9,8 @@ import numpy as np
 
 from manta import msgs
 from manta.cli import view
+from manta.keys import Keys
 from manta.model import load_uvms
-from services.keys import Keys
 from services.recorder import Recorder, RecorderConfig
 from services.session import Service
 

@@ -241,8 +241,8 @@ def test_the_key_changes_only_from_a_signed_link_and_never_while_armed(served):
 def test_the_controller_with_the_key_drives_the_vehicle_a_foreign_client_cannot(served, tmp_path):
     zenoh = pytest.importorskip("zenoh")
     from manta import msgs
+    from manta.keys import Keys
     from services.controller import Controller, ControllerConfig
-    from services.keys import Keys
     from services.session import Service, ZenohProfile
 
     server, connect = served

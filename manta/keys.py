@@ -1,4 +1,5 @@
-"""Every Zenoh key expression of the stack, under ``manta/<vehicle>/...``, in one place.
+"""Every Zenoh key expression of the stack, under ``manta/<vehicle>/...``, in one place:
+names only (wire-level, like ``manta.msgs``), shared by the services and the simulator.
 
 | key (under ``manta/<vehicle>/``) | type | who |
 |---|---|---|
