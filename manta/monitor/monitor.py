@@ -393,41 +393,24 @@ class ExecutionMonitor:
             return hold_decision(f"arm recovery failed: {recovery.reason}")
         start_arm = recovery.arm[-1]
 
-        search = RouteRepairSearch(
-            self.clearance,
-            self.field,
-            self.graph,
-            self.basin,
-            self.goal_terminal,
-            self.terminal,
-            self.planner.params.passage,
-            p,
-        )
         rejected: list[Rejection] = []
-        t = time.perf_counter()
-        direct = search.direct(hold.base)
-        timings["direct"] = time.perf_counter() - t
-        candidates = []
-        if isinstance(direct, Rejection):
-            rejected.append(direct)
-        else:
-            candidates.append(direct)
-        result = self._refine_first(candidates, hold, start_arm, rejected, timings)
-        if result is None:
-            t = time.perf_counter()
-            nodes = search.branch_nodes(
-                progress, node_progress(self.graph, self._route, self._share_radius())
+        result = None
+        # as nominal Layer 1: the relaxed set {phi_base >= phi_fb} only if L holds no repair
+        for degraded in (False, True):
+            search = RouteRepairSearch(
+                self.clearance,
+                self.field,
+                self.graph,
+                self.basin,
+                self.goal_terminal,
+                self.terminal,
+                self.planner.params.passage,
+                p,
+                degraded=degraded,
             )
-            branch = []
-            for node in nodes[: p.max_branch_candidates]:
-                cand = search.branch(hold.base, node)
-                if isinstance(cand, Rejection):
-                    rejected.append(cand)
-                else:
-                    branch.append(cand)
-            branch.sort(key=lambda c: c.corridor.length)
-            timings["branch"] = time.perf_counter() - t
-            result = self._refine_first(branch, hold, start_arm, rejected, timings)
+            result = self._search_and_refine(search, hold, start_arm, progress, rejected, timings)
+            if result is not None:
+                break
         if result is None:
             return hold_decision(
                 "no direct or branch repair could be certified: "
@@ -460,6 +443,46 @@ class ExecutionMonitor:
             repair=cand,
             rejected=tuple(rejected),
         )
+
+    def _search_and_refine(self, search, hold, start_arm, progress, rejected, timings):
+        """Direct repair first, then branch repairs (shortest first): the first certified."""
+        p = self.params
+        t = time.perf_counter()
+        direct = search.direct(hold.base)
+        timings["direct"] += time.perf_counter() - t
+        candidates = []
+        if isinstance(direct, Rejection):
+            rejected.append(direct)
+        else:
+            candidates.append(direct)
+        result = self._refine_first(candidates, hold, start_arm, rejected, timings)
+        if result is not None:
+            return result
+        t = time.perf_counter()
+        if not search.reachable(hold.base):
+            rejected.append(
+                Rejection(
+                    "branch",
+                    None,
+                    "no terminal candidate is reachable from the held pose in "
+                    + ("the relaxed set" if search.degraded else "L"),
+                )
+            )
+            timings["branch"] += time.perf_counter() - t
+            return None
+        nodes = search.branch_nodes(
+            progress, node_progress(self.graph, self._route, self._share_radius())
+        )
+        branch = []
+        for node in nodes[: p.max_branch_candidates]:
+            cand = search.branch(hold.base, node)
+            if isinstance(cand, Rejection):
+                rejected.append(cand)
+            else:
+                branch.append(cand)
+        branch.sort(key=lambda c: c.corridor.length)
+        timings["branch"] += time.perf_counter() - t
+        return self._refine_first(branch, hold, start_arm, rejected, timings)
 
     def _refine_first(self, candidates, hold, start_arm, rejected, timings):
         """Layer 2 on each candidate in order: the first certified plan meeting the task

@@ -14,6 +14,8 @@ where C_{b->g} is the route family's own stored path from b to a goal over edges
 valid (the reuse the graph is for), or Extract(r_b, r_g*) when none is. (+) drops the
 duplicate junction state. Each candidate must lie in the updated valid set L (states
 in uncertain regions, sigma >= sigma_g, left out) and pass the swept reduced-body test.
+As in nominal Layer 1, only when L holds no repair is the search repeated in the relaxed
+set {phi_base >= phi_fb} (``degraded``): Layer 2 still certifies whatever it returns.
 
 Extract is the nominal planner's multi-goal A* (``manta.plan.astar``) on the updated
 phi_base: the same lattice, cost and moves, nothing rebuilt.
@@ -86,15 +88,18 @@ class RouteRepairSearch:
         terminal: int,
         passage: PassageParams,
         params: MonitorParams,
+        degraded: bool = False,
     ):
         self.clearance, self.field, self.graph = clearance, field, graph
+        self.degraded = degraded
+        self.margin = passage.phi_fallback if degraded else passage.delta_b
         self.basin, self.goal_terminal, self.terminal = basin, goal_terminal, int(terminal)
         self.passage, self.params = passage, params
         lattice = clearance.lattice
         positions = lattice.positions().reshape(-1, 3)
         self._positions, self._shape = positions, lattice.shape
         risky = (field.risk(positions) >= params.sigma_g).reshape(lattice.shape)
-        self.valid = clearance.valid(passage.delta_b) & ~risky[..., None]
+        self.valid = clearance.valid(self.margin) & ~risky[..., None]
         self.body = clearance.body
         self.expansions = 0
 
@@ -143,7 +148,7 @@ class RouteRepairSearch:
             cost,
             CorridorRole.REPAIR,
             terminal,
-            self.passage.delta_b,
+            self.margin,
             self.clearance.map_version,
             self.passage.anchors,
         )
@@ -187,6 +192,14 @@ class RouteRepairSearch:
         if swept < self.params.swept_margin:
             return Rejection("direct", None, f"swept clearance {swept:.3f} m")
         return RepairCorridor("direct", corridor, None, forward, swept)
+
+    def reachable(self, r_c) -> bool:
+        """Whether any terminal candidate is reachable from the held pose at all in this
+        valid set: a branch route c -> b -> g lies in the same set, so when none is, no
+        branch can be found and the search is skipped."""
+        start = self._start_index(r_c)
+        goals, cost, _ = self._goals()
+        return start is not None and len(goals) > 0 and self.extract(start, goals, cost).found
 
     # --- branch --------------------------------------------------------------------------
 
