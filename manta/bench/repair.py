@@ -1291,6 +1291,22 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
     errors = [r for r in records if r.get("error")]
     err_text = "\n".join(f"- `{r['case']}`: {r['error']}" for r in errors) or "none"
     wrong = [r for r in records if not r.get("ill_posed") and r.get("decision") and not r["right"]]
+    relaxed = [
+        r
+        for r in wrong
+        if r["decision"] == SAFE_HOLD
+        and r.get("scratch_success")
+        and r.get("scratch_layer1") == "degraded"
+    ]
+    wrong_note = (
+        f"{len(wrong)} wrong; {len(relaxed)} of them are safe holds where the fresh planner "
+        "from the same held pose on the same map succeeded with Layer 1 DEGRADED, i.e. the "
+        "way round lies only in the relaxed lattice set (phi_base >= phi_fallback) that "
+        "nominal Layer 1 falls back to, while the repair search (direct and branch) uses "
+        "only L (phi_base >= delta_b)."
+        if wrong
+        else "none"
+    )
     wrong_text = (
         "\n".join(
             f"- `{r['case']}` ({r['query']}, {r['phase']}, progress {r['progress']:.2f}): expected "
@@ -1373,6 +1389,8 @@ median over the cases with a certified repair.
 ![branch repair](branch_repair.png)
 
 ## Wrong decisions
+
+{wrong_note}
 
 {wrong_text}
 
