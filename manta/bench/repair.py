@@ -587,6 +587,7 @@ def run_case(case: dict, seed: int, path: str, baselines: bool = True) -> dict:
     """Build, run and measure one case; write its record to ``path``."""
     started = time.perf_counter()
     record = {
+        "source": source_digest(),
         "case": case["case"],
         "class": case["cls"],
         "class_name": CLASSES[case["cls"]].name,
@@ -610,6 +611,20 @@ def run_case(case: dict, seed: int, path: str, baselines: bool = True) -> dict:
     tmp.write_text(json.dumps(record, indent=1))
     tmp.replace(path)
     return record
+
+
+def source_digest() -> str:
+    """SHA-1 (10 hex) of the planner and monitor sources a case ran with: the checkout is
+    shared and may change during a run, and the report says how many versions ran."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha1()
+    for folder in ("monitor", "plan", "world", "model"):
+        for f in sorted((root / folder).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:10]
 
 
 def _measure(case: dict, seed: int, baselines: bool) -> dict:
@@ -946,6 +961,7 @@ def run(args) -> int:
         return 2
     out = Path(args.out)
     t0 = time.perf_counter()
+    commit_at_start = _commit()
     log = lambda s: print(s, flush=True)  # noqa: E731
     log(f"classes {classes}, {per_class} cases each; generating queries (seed {args.seed}) ...")
     queries = benchmark_queries(args.seed)
@@ -965,6 +981,7 @@ def run(args) -> int:
         "jobs": args.jobs,
         "threads": {n: os.environ.get(n) for n in THREAD_VARIABLES if os.environ.get(n)},
         "commit": _commit(),
+        "commit_at_start": commit_at_start,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     }
     wall = None if args.report_only else time.perf_counter() - t0
@@ -1135,6 +1152,13 @@ def summarise(records) -> list[dict]:
             )
         )
     return rows
+
+
+def _count(items) -> dict:
+    out: dict = {}
+    for item in items:
+        out[item] = out.get(item, 0) + 1
+    return out
 
 
 def _table(header, rows) -> str:
@@ -1324,12 +1348,17 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
         for c, spec in CLASSES.items()
     )
     m = machine or {}
+    sources = ", ".join(
+        f"{h} ({n} cases)"
+        for h, n in sorted(_count(r.get("source") for r in records).items(), key=lambda t: -t[1])
+    )
     machine_line = (
         f"{m.get('processor', '?')}, {m.get('cpus', '?')} CPUs, {m.get('jobs', '?')} worker "
         f"processes (shared machine; threads per worker {m.get('threads') or 'default'}), "
         f"Python {m.get('python', '?')}, {m.get('platform', '?')}; "
-        f"commit {m.get('commit', '?')}; {m.get('date', '')}"
-        + ("" if wall_s is None else f"; wall time {wall_s / 60:.1f} min")
+        f"commit {m.get('commit_at_start', '?')} at the start, {m.get('commit', '?')} at "
+        f"the end; planner/monitor source versions over the cases: {sources}; "
+        f"{m.get('date', '')}" + ("" if wall_s is None else f"; wall time {wall_s / 60:.1f} min")
     )
     text = f"""# Layer 3 repair benchmark (`manta bench repair`)
 
