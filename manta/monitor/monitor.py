@@ -199,6 +199,7 @@ class ExecutionMonitor:
         self.k_c = 0
         self.holding = None
         self._pending: Aabb | None = None  # changes since self.clearance's version
+        self._pending_field: Aabb | None = None  # field nodes they changed
         self._held_progress = 0.0
         self._prepare_plan(plan)
 
@@ -265,11 +266,16 @@ class ExecutionMonitor:
         timings = dict.fromkeys(STAGES, 0.0)
         base, arm = self._vehicle(base, arm)
         t = time.perf_counter()
-        self.field = self.field.update(new_map, zone)
+        old, self.field = self.field, self.field.update(new_map, zone)
         self.map = new_map
-        timings["field"] = time.perf_counter() - t
         if zone is not None:
             self._pending = zone if self._pending is None else self._pending.union(zone)
+            c = self.field.config
+            changed = old.changed_region(self.field, zone.dilate(c.truncation + c.voxel_size))
+            if changed is not None:
+                pending = self._pending_field
+                self._pending_field = changed if pending is None else pending.union(changed)
+        timings["field"] = time.perf_counter() - t
         k_c = self.k_c
 
         if self.plan is not None:
@@ -365,8 +371,9 @@ class ExecutionMonitor:
         )
         timings["graph"] = time.perf_counter() - t
         t = time.perf_counter()
-        self.clearance = self.clearance.update(self.field, self._pending)
-        self._pending = None
+        # only near the field nodes that changed: phi_base equals a full build (tested)
+        self.clearance = self.clearance.update(self.field, self._pending_field, field_changed=True)
+        self._pending = self._pending_field = None
         self.planner.passage.adopt(self.clearance, self.map)
         timings["lattice"] = time.perf_counter() - t
 
@@ -473,16 +480,20 @@ class ExecutionMonitor:
         nodes = search.branch_nodes(
             progress, node_progress(self.graph, self._route, self._share_radius())
         )
-        branch = []
+        timings["branch"] += time.perf_counter() - t
+        # nearest branch node behind first (the least backtracking); each Layer-1 candidate
+        # goes to Layer 2 at once, and the first certified one is taken
         for node in nodes[: p.max_branch_candidates]:
+            t = time.perf_counter()
             cand = search.branch(hold.base, node)
+            timings["branch"] += time.perf_counter() - t
             if isinstance(cand, Rejection):
                 rejected.append(cand)
-            else:
-                branch.append(cand)
-        branch.sort(key=lambda c: c.corridor.length)
-        timings["branch"] += time.perf_counter() - t
-        return self._refine_first(branch, hold, start_arm, rejected, timings)
+                continue
+            result = self._refine_first([cand], hold, start_arm, rejected, timings)
+            if result is not None:
+                return result
+        return None
 
     def _refine_first(self, candidates, hold, start_arm, rejected, timings):
         """Layer 2 on each candidate in order: the first certified plan meeting the task

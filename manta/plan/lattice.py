@@ -217,22 +217,24 @@ class ReducedClearance:
         """The set {phi_base >= margin} as a bool array (L for margin = delta_b)."""
         return self.phi >= margin
 
-    def update(self, field, affected: Aabb | None) -> ReducedClearance:
+    def update(self, field, affected: Aabb | None, field_changed: bool = False) -> ReducedClearance:
         """phi_base for ``field`` (the next map version), recomputing only what it can change.
 
         ``affected`` is the map update's zone Z (None: nothing moved). The field changes
         only within Z dilated by its truncation plus one voxel (``DistanceField.update``),
         a lookup reads nodes up to one voxel away, and a lattice state reads the field up
         to the body's bounding radius from its position: only positions that close to Z
-        are recomputed.
+        are recomputed. With ``field_changed``, ``affected`` is instead the box of the field
+        nodes that did change (``DistanceField.changed_region``): the truncation drops out
+        of the reach, which in a confined passage (old distances already small) is most
+        of it.
         """
         if field.map.bounds != self.map_bounds:
             return ReducedClearance.build(field, self.lattice, self.body)
         phi = self.phi.copy()
         if affected is not None:
-            reach = (
-                field.config.truncation + 2.0 * field.grid.voxel_size + self.body.bounding_radius
-            )
+            truncation = 0.0 if field_changed else field.config.truncation
+            reach = truncation + 2.0 * field.grid.voxel_size + self.body.bounding_radius
             lo = np.asarray(affected.lo) - reach
             hi = np.asarray(affected.hi) + reach
             axes = self.lattice.axes()

@@ -200,6 +200,25 @@ class DistanceField:
         field.sigma_from_map = self.sigma_from_map
         return field
 
+    def changed_region(self, other: DistanceField, within: Aabb | None = None) -> Aabb | None:
+        """The box of the nodes where ``other`` (same grid) holds other values than this
+        field (None: none), looked for ``within`` a box (default: everywhere)."""
+        if other.grid.shape != self.grid.shape or other.map.bounds != self.map.bounds:
+            raise ValueError("changed_region: the fields must share one grid")
+        region = (slice(None),) * 3 if within is None else self.grid.index_range(within)
+        if region is None:
+            return None
+        diff = self.values[region] != other.values[region]
+        if not diff.any():
+            return None
+        start = np.array([s.indices(n)[0] for s, n in zip(region, self.grid.shape, strict=True)])
+        idx = [
+            np.flatnonzero(diff.any(axis=tuple(a for a in range(3) if a != k))) for k in range(3)
+        ]
+        lo = self.grid.origin + self.grid.voxel_size * (start + np.array([i[0] for i in idx]))
+        hi = self.grid.origin + self.grid.voxel_size * (start + np.array([i[-1] for i in idx]))
+        return Aabb(lo, hi)
+
     def risk(self, points: np.ndarray) -> np.ndarray:
         """sigma^eta at (N, 3) points, trilinear between nodes (0 without a sigma grid)."""
         p = _points(points)

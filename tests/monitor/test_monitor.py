@@ -14,6 +14,7 @@ from manta.monitor.monitor import Decision, ExecutionMonitor, MonitorInputError
 from manta.monitor.params import MonitorParams
 from manta.monitor.route_repair import forward_progress
 from manta.plan.certification import TrajectoryCertifier
+from manta.plan.lattice import ReducedClearance
 from manta.plan.planner import Planner
 from manta.plan.route_graph import EdgeStatus
 from manta.world.distance_field import DistanceField
@@ -199,6 +200,9 @@ def test_a_repair_reuses_the_incrementally_updated_lattice(e2):
     assert decision.decision.repaired
     assert monitor.clearance is not nominal and monitor.clearance.map_version == 1
     assert monitor.planner.passage.clearance_for(monitor.field) is monitor.clearance
+    # updated near the changed field nodes only, and equal to a full build
+    full = ReducedClearance.build(DistanceField.build(monitor.map), nominal.lattice, nominal.body)
+    assert np.array_equal(monitor.clearance.phi, full.phi)
 
 
 def test_bad_input_gets_a_typed_error_naming_it(e2):

@@ -9,7 +9,7 @@ import pytest
 
 from manta.plan.lattice import Lattice, ReducedClearance, TransitBody
 from manta.world.distance_field import DistanceField
-from manta.world.map import Map, MapUpdate
+from manta.world.map import Map, MapUpdate, RiskRegion
 from manta.world.primitives import Box, Sphere
 
 # A stand-in transit body: hull spheres plus a stowed arm ahead of and below the base.
@@ -99,6 +99,22 @@ def test_incremental_update_equals_full_recompute(field, lattice, update):
     assert updated.map_version == full.map_version == field.map.version + 1
     assert np.array_equal(updated.phi, full.phi)
     assert not np.array_equal(updated.phi, before.phi)
+    # the same from the box of the field nodes that changed (the monitor's update)
+    changed = field.changed_region(new_field)
+    assert changed is not None
+    from_nodes = before.update(new_field, changed, field_changed=True)
+    assert np.array_equal(from_nodes.phi, full.phi)
+
+
+def test_a_risk_region_lowers_phi_base_as_a_full_build_does(field, lattice):
+    before = ReducedClearance.build(field, lattice, BODY)
+    risk = RiskRegion("silt", (1.0, -0.5, 0.5), (1.6, 0.5, 1.5), 0.2)
+    new_map, affected = field.map.apply(MapUpdate(add_risks=(risk,)))
+    new_field = field.update(new_map, affected)
+    updated = before.update(new_field, field.changed_region(new_field), field_changed=True)
+    full = ReducedClearance.build(DistanceField.build(new_map), lattice, BODY)
+    assert np.array_equal(updated.phi, full.phi)
+    assert np.all(updated.phi <= before.phi) and np.any(updated.phi < before.phi - 0.1)
 
 
 def test_update_leaves_far_positions_untouched(field, lattice):
