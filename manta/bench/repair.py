@@ -1322,12 +1322,17 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
         and r.get("scratch_success")
         and r.get("scratch_layer1") == "degraded"
     ]
+    swept = [
+        r for r in relaxed if any("swept clearance" in x["reason"] for x in r.get("rejected", []))
+    ]
     wrong_note = (
-        f"{len(wrong)} wrong; {len(relaxed)} of them are safe holds where the fresh planner "
-        "from the same held pose on the same map succeeded with Layer 1 DEGRADED, i.e. the "
-        "way round lies only in the relaxed lattice set (phi_base >= phi_fallback) that "
-        "nominal Layer 1 falls back to, while the repair search (direct and branch) uses "
-        "only L (phi_base >= delta_b)."
+        f"{len(wrong)} wrong; {len(relaxed)} of them are safe holds where a fresh planner from "
+        "the same held pose on the same map succeeded with Layer 1 DEGRADED (the way round "
+        "lies only in the relaxed lattice set phi_base >= phi_fallback); in "
+        f"{len(swept)} of those the monitor's relaxed-set candidates were rejected by "
+        "its swept reduced-body test (MonitorParams.swept_margin = 0), a filter nominal "
+        "Layer 1 does not apply (it only records min_swept_clearance; Layer 2 then "
+        "certifies)."
         if wrong
         else "none"
     )
@@ -1352,6 +1357,11 @@ def write_report(out, records, machine=None, command=None, wall_s=None) -> list[
         f"{h} ({n} cases)"
         for h, n in sorted(_count(r.get("source") for r in records).items(), key=lambda t: -t[1])
     )
+    counts = _count(r.get("source") for r in records)
+    main_source = max(counts, key=counts.get) if counts else None
+    other = [r["case"] for r in records if r.get("source") != main_source]
+    if other:
+        sources += f" (not on {main_source}: {', '.join(other)})"
     machine_line = (
         f"{m.get('processor', '?')}, {m.get('cpus', '?')} CPUs, {m.get('jobs', '?')} worker "
         f"processes (shared machine; threads per worker {m.get('threads') or 'default'}), "
