@@ -28,6 +28,7 @@ so a passage that reopens is used. Every decision carries its timings per stage;
 from __future__ import annotations
 
 import copy
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass, field
@@ -150,7 +151,8 @@ class MonitorDecision:
             out["invalid_edges"] = list(self.edges.invalid)
             out["unknown_edges"] = list(self.edges.unknown)
         out["rejected"] = [
-            {"kind": r.kind, "node": r.branch_node, "reason": r.reason} for r in self.rejected
+            {"kind": r.kind, "node": r.branch_node, "reason": r.reason, "relaxed": r.relaxed}
+            for r in self.rejected
         ]
         return out
 
@@ -415,17 +417,16 @@ class ExecutionMonitor:
                 p,
                 degraded=degraded,
             )
+            first = len(rejected)
             result = self._search_and_refine(search, hold, start_arm, progress, rejected, timings)
+            if degraded:
+                rejected[first:] = [dataclasses.replace(r, relaxed=True) for r in rejected[first:]]
             if result is not None:
                 break
         if result is None:
             return hold_decision(
                 "no direct or branch repair could be certified: "
-                + "; ".join(
-                    f"{r.kind}{'' if r.branch_node is None else f' via {r.branch_node}'}"
-                    f": {r.reason}"
-                    for r in rejected[:6]
-                ),
+                + "; ".join(str(r) for r in rejected[:8]),
                 rejected,
             )
         cand, plan = result

@@ -15,7 +15,8 @@ valid (the reuse the graph is for), or Extract(r_b, r_g*) when none is. (+) drop
 duplicate junction state. Each candidate must lie in the updated valid set L (states
 in uncertain regions, sigma >= sigma_g, left out) and pass the swept reduced-body test.
 As in nominal Layer 1, only when L holds no repair is the search repeated in the relaxed
-set {phi_base >= phi_fb} (``degraded``): Layer 2 still certifies whatever it returns.
+set {phi_base >= phi_fb} (``degraded``), without the swept test (nominal Layer 1's degraded
+fallback has none either): Layer 2 still certifies whatever it returns.
 
 Extract is the nominal planner's multi-goal A* (``manta.plan.astar``) on the updated
 phi_base: the same lattice, cost and moves, nothing rebuilt.
@@ -55,6 +56,12 @@ class Rejection:
     kind: str
     branch_node: int | None
     reason: str
+    relaxed: bool = False  # found in the relaxed set {phi_base >= phi_fb}, not in L
+
+    def __str__(self) -> str:
+        via = "" if self.branch_node is None else f" via {self.branch_node}"
+        where = " (relaxed set)" if self.relaxed else ""
+        return f"{self.kind}{via}{where}: {self.reason}"
 
 
 def forward_progress(states: np.ndarray, p_c: np.ndarray, p_goal: np.ndarray) -> float:
@@ -153,6 +160,16 @@ class RouteRepairSearch:
             self.passage.anchors,
         )
 
+    def _swept_ok(self, swept: float) -> bool:
+        # in the relaxed set the swept test is left to Layer 2's certification, as nominal
+        # Layer 1's degraded fallback does: its corridors lie below delta_b by definition,
+        # and their polylines cut corners the refined path does not (E4 nu=1.2's narrow
+        # corridor: -0.042 m swept, certified at 0.049 m after refinement)
+        return self.degraded or swept >= self.params.swept_margin
+
+    def _swept_reason(self, swept: float) -> str:
+        return f"swept clearance {swept:.3f} m < swept_margin = {self.params.swept_margin} m"
+
     # --- direct --------------------------------------------------------------------------
 
     def direct(self, r_c) -> RepairCorridor | Rejection:
@@ -189,8 +206,8 @@ class RouteRepairSearch:
                 f"{-self.params.delta_back} m",
             )
         swept = swept_clearance(self.body, self.field, corridor.states)
-        if swept < self.params.swept_margin:
-            return Rejection("direct", None, f"swept clearance {swept:.3f} m")
+        if not self._swept_ok(swept):
+            return Rejection("direct", None, self._swept_reason(swept))
         return RepairCorridor("direct", corridor, None, forward, swept)
 
     def reachable(self, r_c) -> bool:
@@ -277,8 +294,8 @@ class RouteRepairSearch:
             return Rejection("branch", node, "the stored route leaves the updated L")
         corridor = self._corridor(path, to_b.cost + cost_bg, terminal)
         swept = swept_clearance(self.body, self.field, corridor.states)
-        if swept < self.params.swept_margin:
-            return Rejection("branch", node, f"swept clearance {swept:.3f} m")
+        if not self._swept_ok(swept):
+            return Rejection("branch", node, self._swept_reason(swept))
         p_goal = self.basin.terminal_states[terminal][:3]
         forward = forward_progress(corridor.states, np.asarray(r_c)[:3], p_goal)
         return RepairCorridor("branch", corridor, node, forward, swept, reused)
