@@ -118,6 +118,7 @@ class DistanceField:
         mu: np.ndarray | None,
         sigma: np.ndarray | None,
         config: DistanceFieldConfig,
+        values: np.ndarray | None = None,
     ) -> None:
         self.map = map_
         self.grid = grid
@@ -126,7 +127,8 @@ class DistanceField:
         self.d0 = d0
         self.mu = mu
         self.sigma = sigma
-        self.values = _conservative(d0, mu, sigma, config.beta_sigma)
+        # ``values`` given: d_c already computed from these grids (an incremental update)
+        self.values = _conservative(d0, mu, sigma, config.beta_sigma) if values is None else values
         self._flat = self.values.ravel()
         self._inv_h = 1.0 / grid.voxel_size
         n0, n1, n2 = grid.shape
@@ -170,22 +172,30 @@ class DistanceField:
         sigma = None if self.sigma_from_map else self.sigma
         if new_map.bounds != self.map.bounds:
             return DistanceField.build(new_map, self.config, self.mu, sigma)
-        d0 = self.d0.copy()
-        if affected is not None:
+        changed = []  # the node regions whose d_c may differ
+        # the grids are never written in place after construction: an unchanged one is shared
+        d0 = self.d0
+        if affected is not None and new_map.primitives != self.map.primitives:
+            d0 = d0.copy()
             region = self.grid.index_range(
                 affected.dilate(self.config.truncation + self.config.voxel_size)
             )
             if region is not None:
                 _fill_d0(d0, new_map, self.grid, region, self.config.truncation)
+                changed.append(region)
+        full = False
         if self.sigma_from_map:
             sigma = self.sigma
             if new_map.risks != self.map.risks:
                 # a risk region's box is part of the affected zone: sample only there
                 region = None if affected is None else self.grid.index_range(affected)
+                if region is not None:
+                    changed.append(region)
                 if not new_map.risks:
                     sigma = None
                 elif region is None:
                     sigma = _risk_on_grid(new_map, self.grid)
+                    full = True
                 else:
                     sigma = np.zeros(self.grid.shape) if sigma is None else sigma.copy()
                     nodes = np.stack(
@@ -196,7 +206,17 @@ class DistanceField:
                         axis=-1,
                     )
                     sigma[region] = new_map.risk(nodes.reshape(-1, 3)).reshape(nodes.shape[:3])
-        field = DistanceField(new_map, self.grid, d0, self.mu, sigma, self.config)
+        values = None
+        if not full:
+            values = self.values.copy()
+            for r in changed:
+                values[r] = _conservative(
+                    d0[r],
+                    None if self.mu is None else self.mu[r],
+                    None if sigma is None else sigma[r],
+                    self.config.beta_sigma,
+                )
+        field = DistanceField(new_map, self.grid, d0, self.mu, sigma, self.config, values)
         field.sigma_from_map = self.sigma_from_map
         return field
 
