@@ -237,10 +237,15 @@ class LiveVehicle:
             # the autopilot rebooted: until the first state after it, _state is the old pose
             self._wait_near(pose[:3], self.config.request_timeout_s)
         self._ensure_armed()
-        if method == "fly":
+        state = self.wait_for_state(self._state.header.stamp_ns)
+        if method == "fly" or not self._at_rest(state, pose):
+            # the teleport reboots the autopilot, and arming is an explicit request now
+            # (issue 17): the buoyant vehicle rises while it is carried out, so it flies
+            # back to the pose and settles, as a real vehicle's reset does; the flight's
+            # real-time slips are not a trial's
+            late = self.late_periods
             state = self._fly_to(pose)
-        else:
-            state = self.wait_for_state(self._state.header.stamp_ns)
+            self.late_periods = late
         self._t0_ms = state.autopilot_time_ms
         return self._observation(state)
 
@@ -300,6 +305,15 @@ class LiveVehicle:
                 name = msgs.VehicleRequest.Action.Name(action)
                 raise LiveVehicleError(f"{name} {mode}: {error}".replace("  ", " "))
         self.wait_for_state(self._state.header.stamp_ns)
+
+    def _at_rest(self, state: msgs.VehicleState, pose: np.ndarray) -> bool:
+        obs = self._observation(state)
+        c = self.config
+        return (
+            float(np.linalg.norm(obs.pose[:3] - pose[:3])) <= c.arrive_position_m
+            and abs(float(wrap_angle(obs.pose[3] - pose[3]))) <= c.arrive_yaw_rad
+            and float(np.max(np.abs(obs.nu))) <= c.arrive_speed
+        )
 
     def _fly_to(self, pose: np.ndarray) -> msgs.VehicleState:
         """PD through ``apply`` until at rest at the pose (a real vehicle's reset)."""
