@@ -47,6 +47,7 @@ of cases (:data:`GROUPS`).
 from __future__ import annotations
 
 import csv
+import math
 import os
 import re
 import signal
@@ -319,6 +320,17 @@ def recorder_loss(watch: Watch, out: Path) -> FaultRow:
     )
 
 
+def _rss_mib(pid: int) -> float:
+    """Resident memory of a process [MiB] (nan when it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return math.nan
+
+
 def flood(watch: Watch, out: Path) -> FaultRow:
     from manta import msgs
     from services.planner import MAX_PRIMITIVES
@@ -326,6 +338,8 @@ def flood(watch: Watch, out: Path) -> FaultRow:
     key = f"manta/{watch.vehicle}/plan/request"
     payload, encoding = msgs.encode(msgs.PlanRequest())
     errors = 0
+    pid = next(s.pid for s in watch.status().services if s.name == "planner")
+    rss_before = _rss_mib(pid)
     t0 = time.monotonic()
     for _ in range(1000):
         for reply in watch.session.get(key, payload=payload, encoding=encoding, timeout=5.0):
@@ -345,6 +359,9 @@ def flood(watch: Watch, out: Path) -> FaultRow:
     log_path = out / "logs" / "planner.log"
     _wait(lambda: f"holds {MAX_PRIMITIVES + 1}" in log_path.read_text(errors="replace"), 20.0)
     time.sleep(1.0)
+    rss_after = _rss_mib(pid)
+    time.sleep(4.0)
+    rss_settled = _rss_mib(pid)
     log = log_path.read_text(errors="replace")
     empty_lines = log.count("start must be set")
     big_lines = log.count(f"holds {MAX_PRIMITIVES + 1} primitives")
@@ -358,7 +375,8 @@ def flood(watch: Watch, out: Path) -> FaultRow:
         decision=(
             f"1000 empty requests: {errors} error replies, {empty_lines} log line(s); "
             f"50 maps of {MAX_PRIMITIVES + 1} primitives: {big_lines} log line(s); "
-            f"{elapsed:.1f} s"
+            f"{elapsed:.1f} s; planner RSS {rss_before:.0f} MiB before, {rss_after:.0f} after, "
+            f"{rss_settled:.0f} 5 s later (same pid: {_running(pid)})"
         ),
     )
 
