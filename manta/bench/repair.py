@@ -896,12 +896,28 @@ def run_benchmark(out: Path, cases, seed: int, jobs: int, baselines: bool, log=p
     todo = [c for c in cases if not (out / "runs" / f"{c['case']}.json").exists()]
     log(f"{len(cases) - len(todo)}/{len(cases)} cases already done; {len(todo)} to run on {jobs}")
     if todo:
+        saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
         if jobs > 1:
             # One thread per worker: numba's parallel lattice kernel and BLAS would
             # otherwise start a thread per core in every worker, and their spinning threads
             # slowed every stage 3-10x with 2 workers on 2 cores (the times are the point).
+            # For the workers only: numba refuses a changed NUMBA_NUM_THREADS in a process
+            # whose threads already run (the caller's, e.g. a test session).
             for name in THREAD_VARIABLES:
                 os.environ.setdefault(name, "1")
+        try:
+            _run_pool(out, todo, seed, jobs, baselines, log)
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
+    return load_records(out, cases)
+
+
+def _run_pool(out: Path, todo, seed: int, jobs: int, baselines: bool, log) -> None:
+    if todo:
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["manta.bench.queries", "manta.plan.planner"])
         started = time.perf_counter()
@@ -925,7 +941,6 @@ def run_benchmark(out: Path, cases, seed: int, jobs: int, baselines: bool, log=p
                     f"{r.get('decision') or r.get('error') or r.get('ill_posed_reason')}  "
                     f"total {_ms(r.get('total_time'))} ms  (eta {eta:.0f} s)"
                 )
-    return load_records(out, cases)
 
 
 def load_records(out: Path, cases) -> list[dict]:
@@ -979,7 +994,12 @@ def run(args) -> int:
         "processor": _cpu_model(),
         "cpus": os.cpu_count(),
         "jobs": args.jobs,
-        "threads": {n: os.environ.get(n) for n in THREAD_VARIABLES if os.environ.get(n)},
+        # what the workers ran with (run_benchmark sets these for jobs > 1 only)
+        "threads": {
+            n: os.environ.get(n) or "1"
+            for n in THREAD_VARIABLES
+            if os.environ.get(n) or args.jobs > 1
+        },
         "commit": _commit(),
         "commit_at_start": commit_at_start,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
