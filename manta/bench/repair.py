@@ -628,7 +628,7 @@ def source_digest() -> str:
 
 
 def _measure(case: dict, seed: int, baselines: bool) -> dict:
-    from manta.bench.plan import run_seed
+    from manta.bench.plan_run import run_seed
     from manta.bench.queries import Query, build_environment
     from manta.monitor.monitor import ExecutionMonitor
     from manta.monitor.params import MonitorParams
